@@ -1,0 +1,200 @@
+"""Command-line interface: ``closedchain model|analyze|simulate|reproduce``.
+
+A thin layer over the library.  Every error the user can cause is printed as
+one line (``closedchain: error: ...``) with a non-zero exit status, never a
+traceback; set ``CLOSEDCHAIN_DEBUG=1`` to see tracebacks of internal errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+
+from closedchain import __version__
+from closedchain.errors import ClosedChainError
+
+EXIT_USER_ERROR = 2
+EXIT_INTERNAL = 3
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, no traceback
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USER_ERROR, f"closedchain: error: {message}\n")
+
+
+def _params(path: str | None):
+    from closedchain.params import default_parameters, load_parameters
+
+    return load_parameters(path) if path else default_parameters()
+
+
+# ------------------------------------------------------------------ model
+def _matrix_strings(m) -> list[list[str]]:
+    return [[str(m[i, j]) for j in range(m.shape[1])] for i in range(m.shape[0])]
+
+
+def cmd_model(args: argparse.Namespace) -> int:
+    import sympy as sp
+
+    from closedchain.model.robot import build_robot
+
+    params = _params(args.params)
+    model = build_robot(params)
+    sym = model.symbolic()
+    arm = sym["arm"]
+    s = model.system
+    dims = {
+        "n_arms": params.n_arms,
+        "coordinates": model.n_coordinates,
+        "fictitious_inputs": s.n_fictitious,
+        "inputs": s.n_inputs,
+        "constraints": s.n_constraints,
+        "state": s.state_dim,
+    }
+    names = {
+        "coordinates": list(s.state_names[: model.n_coordinates]),
+        "fictitious_inputs": list(s.fictitious_names),
+        "inputs": list(s.input_names),
+        "constraints": list(s.output_names),
+    }
+    pieces = {"M_i": arm.M, "C_i": arm.C, "G_iF": arm.G_F, "G_itau": arm.G_tau,
+              "r_ie": arm.tip}
+    cons = sym["constraints"]
+    if args.format == "json":
+        out = {
+            "version": __version__,
+            "arm": {
+                "equation": "M_i(q_i) ddq_i + C_i(dq_i, q_i) = G_iF(q_i) F_i + G_itau(q_i) tau_i",
+                "coordinates": [str(v) for v in arm.q],
+                "parameters": [str(v) for v in arm.params],
+                **{k: _matrix_strings(v) for k, v in pieces.items()},
+                "kinetic_energy": str(arm.energy),
+            },
+            "dimensions": dims,
+            "names": names,
+            "constraints": [str(e) for e in cons],
+            "parameters": json.loads(json.dumps(_params_dict(params))),
+        }
+        print(json.dumps(out, indent=2))
+    elif args.format == "latex":
+        print("% one arm (paper eq. 8): M_i ddq_i + C_i = G_iF F_i + G_itau tau_i")
+        for k, v in pieces.items():
+            print(f"{k} = {sp.latex(v)}")
+        print(f"% dimensions: {dims}")
+        print("% constraints (paper eq. 10): 0 = c(q)")
+        for name, e in zip(names["constraints"], cons, strict=True):
+            print(f"{name} = {sp.latex(e)}")
+    else:
+        print(f"closedchain {__version__}: {params.n_arms}-arm planar parallel robot")
+        print("one arm (paper eq. 8): M_i(q_i) q_i'' + C_i = G_iF(q_i) F_i + G_itau(q_i) tau_i")
+        print(f"  q_i = {list(map(str, arm.q))}, parameters {list(map(str, arm.params))}")
+        for k, v in pieces.items():
+            print(f"{k} =")
+            print("  " + sp.pretty(v, use_unicode=False).replace("\n", "\n  "))
+        print("assembled (eqs. 9-14): " + ", ".join(f"{k} {v}" for k, v in dims.items()))
+        print("constraints (eq. 10), 0 = ")
+        for name, e in zip(names["constraints"], cons, strict=True):
+            print(f"  {name} = {e}")
+    return 0
+
+
+def _params_dict(params) -> dict:
+    from closedchain.params import parameters_to_dict
+
+    return parameters_to_dict(params)
+
+
+# ------------------------------------------------------------------ analyze
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from closedchain.analysis import analyze_robot
+
+    params = _params(args.params)
+    _, cda, fb = analyze_robot(params)
+    if args.format == "json":
+        report = cda.report()
+        report["coupling_poles"] = [list(p) for p in fb.poles]
+        report["version"] = __version__
+        print(json.dumps(report, indent=2))
+    else:
+        print(cda.text())
+        print(f"  coupling feedback: poles {list(fb.poles[0])} on each of "
+              f"{len(fb.chains)} constraint chains; joint forces x2 = r11 + f1 u")
+    return 0
+
+
+# ------------------------------------------------------------------ parser
+EPILOG = {
+    "model": "example:\n  closedchain model --format json\n  closedchain model --params robot.toml",
+    "analyze": "example:\n  closedchain analyze --format json --params robot.toml",
+    "simulate": "examples:\n  closedchain simulate paper --out out/s3\n"
+    "  closedchain simulate free --method DOP853 --rtol 1e-11 --atol 1e-13\n"
+    "  closedchain simulate my_scenario.toml --params robot.toml --dt 0.002",
+    "reproduce": "example:\n  closedchain reproduce --out out/paper",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="closedchain",
+        description="Model, analyse, simulate and control parallel robots with closed "
+        "kinematic chains on the attractive manifold of admissible states.",
+        epilog="example:\n  closedchain reproduce --out out/paper",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"closedchain {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    def add(name: str, help_: str) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help_, description=help_, epilog=EPILOG[name],
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        p.add_argument("--params", metavar="FILE.toml", help="robot parameter file "
+                       "(default: the reference robot of robot.md)")
+        return p
+
+    p = add("model", "print one arm's equations of motion, the assembled dimensions and "
+            "the constraint equations")
+    p.add_argument("--format", choices=("text", "latex", "json"), default="text")
+    p.set_defaults(func=cmd_model)
+
+    p = add("analyze", "run the constraint dynamics algorithm and report the manifold N")
+    p.add_argument("--format", choices=("text", "json"), default="text")
+    p.set_defaults(func=cmd_analyze)
+
+    try:
+        from closedchain.simulation import cli_support
+    except ImportError:  # pragma: no cover - simulation not installed
+        cli_support = None
+    if cli_support is not None:
+        cli_support.add_commands(add)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ClosedChainError as exc:
+        msg = str(exc).rstrip()
+        print(f"closedchain: error: {msg}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print("closedchain: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+    except Exception as exc:  # noqa: BLE001 - last line of defence: no traceback
+        if os.environ.get("CLOSEDCHAIN_DEBUG"):
+            raise
+        print(f"closedchain: internal error: {type(exc).__name__}: {exc} "
+              "(set CLOSEDCHAIN_DEBUG=1 for a traceback and please report it)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

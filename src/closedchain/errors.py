@@ -1,0 +1,65 @@
+"""Error hierarchy of closedchain.
+
+Every error a user can cause derives from :class:`ClosedChainError`; the CLI
+turns these into one line on stderr and a non-zero exit code, never a
+traceback.  Each subclasses a builtin so that library users can catch the
+usual ``ValueError`` / ``RuntimeError`` as well.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class ClosedChainError(Exception):
+    """Base class of all errors closedchain raises on purpose."""
+
+
+class ParameterError(ClosedChainError, ValueError):
+    """An invalid parameter file or parameter value (names file and key)."""
+
+
+class ScenarioError(ClosedChainError, ValueError):
+    """An invalid scenario file or scenario value (names file and key)."""
+
+
+class ModelError(ClosedChainError, ValueError):
+    """A model that cannot be built or used as asked (e.g. an unreachable point)."""
+
+
+class KinematicsError(ModelError):
+    """A point outside the workspace or a singular configuration."""
+
+
+class RankConditionError(ClosedChainError, ValueError):
+    """A rank assumption of the constraint dynamics algorithm (paper §3.2) fails.
+
+    Carries the step ``k``, which rank (``what``), the rank found and expected
+    and the point ``x`` where it failed.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        step: int | None = None,
+        what: str = "",
+        rank: int | None = None,
+        expected: int | None = None,
+        point: Any = None,
+    ) -> None:
+        super().__init__(message)
+        self.step = step
+        self.what = what
+        self.rank = rank
+        self.expected = expected
+        self.point = point
+
+
+class SimulationError(ClosedChainError, RuntimeError):
+    """A simulation that had to stop (names the time in the run)."""
+
+    def __init__(self, message: str, *, t: float | None = None, partial: Any = None) -> None:
+        super().__init__(message)
+        self.t = t
+        self.partial = partial

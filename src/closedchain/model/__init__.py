@@ -1,0 +1,1 @@
+"""The robot's model: one arm per subsystem (Lagrange), assembly, kinematics."""

@@ -1,0 +1,196 @@
+"""Assembly of the planar parallel robot from its arms (paper §2.1-2.2, eqs. 9-14).
+
+Each arm is one subsystem (:mod:`closedchain.model.arm`).  Newton's third law
+eliminates the last arm's tip force, ``F_n = -(F_1 + ... + F_{n-1})``; the arms
+are stacked to ``M q'' + C = G_F F + G_tau tau`` (eq. 9) with block-diagonal
+``M``; the closure constraints are ``c = [r_1e - r_ne; ...; r_(n-1)e - r_ne]``
+(eq. 10).  The state-space descriptor form (11)-(14) is returned as an
+:class:`~closedchain.descriptor.system.InputAffineSystem` (eqs. 17-18).
+
+The arm's derivation is cached on disk (keyed by the source of the modelling
+modules), so a second start neither imports sympy nor re-derives anything.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from closedchain import cache
+from closedchain.descriptor.system import InputAffineSystem
+from closedchain.params import RobotParameters
+
+N_ARM_PARAMS = 9
+
+
+def _build_arm_function_text() -> str:
+    """Derive one arm with sympy and serialise it as a CasADi function."""
+    from closedchain.descriptor.compile import sympy_to_casadi
+    from closedchain.model.arm import derive_arm
+
+    eq = derive_arm()
+    q = ca.SX.sym("q", 2)
+    dq = ca.SX.sym("dq", 2)
+    p = ca.SX.sym("p", N_ARM_PARAMS)
+    syms = [*eq.q, *eq.dq, *eq.params]
+    vals = ca.vertcat(q, dq, p)
+    outs = [sympy_to_casadi(m, syms, vals) for m in (eq.M, eq.C, eq.G_F, eq.G_tau, eq.tip)]
+    outs.append(sympy_to_casadi([eq.energy], syms, vals))
+    fun = ca.Function(
+        "arm", [q, dq, p], outs, ["q", "dq", "p"], ["M", "C", "G_F", "G_tau", "tip", "T"]
+    )
+    return fun.serialize()
+
+
+def arm_function() -> tuple[ca.Function, bool]:
+    """The arm's equations (eq. 8) as a CasADi function, and whether the cache had it."""
+    from closedchain.descriptor import compile as compile_mod
+    from closedchain.model import arm as arm_mod
+
+    key = cache.source_fingerprint(arm_mod, compile_mod)
+    text, hit = cache.cached_text("arm", key, _build_arm_function_text)
+    return ca.Function.deserialize(text), hit
+
+
+def state_names(n_arms: int) -> tuple[str, ...]:
+    q = [f"q{i}{j}" for i in range(1, n_arms + 1) for j in (1, 2)]
+    return tuple(q + ["d" + s for s in q])
+
+
+def force_names(n_arms: int) -> tuple[str, ...]:
+    return tuple(f"F{i}{ax}" for i in range(1, n_arms) for ax in ("x", "y"))
+
+
+def torque_names(n_arms: int) -> tuple[str, ...]:
+    return tuple(f"tau{i}" for i in range(1, n_arms + 1))
+
+
+def constraint_names(n_arms: int) -> tuple[str, ...]:
+    return tuple(f"c{k}" for k in range(1, 2 * (n_arms - 1) + 1))
+
+
+@dataclass(frozen=True, eq=False)
+class RobotModel:
+    """The planar parallel robot as a descriptor system (eqs. 9-14).
+
+    Build it with :func:`build_robot`.  ``system`` is the coupling control
+    problem (eqs. 17-18) consumed by :func:`closedchain.cda.constraint_dynamics`.
+    """
+
+    params: RobotParameters
+    system: InputAffineSystem
+    build_time_s: float
+    cache_hit: bool
+    _arm: ca.Function = field(repr=False)
+
+    @property
+    def n_arms(self) -> int:
+        return self.params.n_arms
+
+    @property
+    def n_coordinates(self) -> int:
+        return 2 * self.n_arms
+
+    @cached_property
+    def numeric(self) -> dict[str, ca.Function]:
+        """CasADi functions of ``(x, p)`` for M (dense), C, G_F, G_tau, c, J, tips, T."""
+        s = self.system
+        n = self.n_coordinates
+        q = s.x[:n]
+        ex = s.extras
+        outs = {
+            "M": ex["M"],
+            "C": ex["C"],
+            "G_F": ex["G_F"],
+            "G_tau": ex["G_tau"],
+            "c": s.c,
+            "J": ca.jacobian(s.c, q),
+            "tips": ex["tips"],
+            "T": ex["T"],
+        }
+        return {k: ca.Function(k, [s.x, s.p], [v]) for k, v in outs.items()}
+
+    def evaluate(self, name: str, x: Any) -> np.ndarray:
+        """Evaluate one of :attr:`numeric` at ``x`` with this robot's parameters."""
+        out = np.array(self.numeric[name](np.asarray(x, float), self.system.p_value))
+        return out.ravel() if out.shape[1] == 1 else out
+
+    def symbolic(self) -> dict[str, Any]:
+        """One arm's equations (eq. 8) and the constraint equations (eq. 10) in sympy."""
+        import sympy as sp
+
+        from closedchain.model.arm import derive_arm
+
+        eq = derive_arm()
+        n = self.n_arms
+        tips = []
+        for i in range(1, n + 1):
+            sub = {s: sp.Symbol(f"{s}_{i}", real=True) for s in eq.params}
+            sub.update({eq.q[0]: sp.Symbol(f"q{i}1", real=True),
+                        eq.q[1]: sp.Symbol(f"q{i}2", real=True)})
+            tips.append(eq.tip.subs(sub))
+        constraints = sp.Matrix.vstack(*[tips[i] - tips[-1] for i in range(n - 1)])
+        return {"arm": eq, "constraints": constraints}
+
+
+def build_robot(params: RobotParameters) -> RobotModel:
+    """Assemble the robot of ``params`` (eqs. 9-14) into its coupling problem."""
+    t0 = time.perf_counter()
+    arm, hit = arm_function()
+    n = params.n_arms
+    q = ca.SX.sym("q", 2 * n)
+    dq = ca.SX.sym("dq", 2 * n)
+    p = ca.SX.sym("p", N_ARM_PARAMS * n)
+    blocks, cs, gfs, gts, tips, energy = [], [], [], [], [], 0
+    for i in range(n):
+        rows = slice(2 * i, 2 * i + 2)
+        m_i, c_i, gf_i, gt_i, tip_i, t_i = arm(
+            q[rows], dq[rows], p[N_ARM_PARAMS * i : N_ARM_PARAMS * (i + 1)]
+        )
+        blocks.append((rows, m_i))
+        cs.append(c_i)
+        gfs.append(gf_i)
+        gts.append(gt_i)
+        tips.append(tip_i)
+        energy = energy + t_i
+    nf = 2 * (n - 1)
+    g_f = ca.SX(2 * n, nf)
+    g_tau = ca.SX(2 * n, n)
+    for i in range(n):
+        g_tau[2 * i : 2 * i + 2, i] = gts[i]
+    for i in range(n - 1):  # F_i acts on tip i; F_n = -sum F_i acts on tip n
+        g_f[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = gfs[i]
+        g_f[2 * n - 2 :, 2 * i : 2 * i + 2] = -gfs[n - 1]
+    c = ca.vertcat(*[tips[i] - tips[n - 1] for i in range(n - 1)])
+    mass = ca.diagcat(*[b for _, b in blocks])
+    C = ca.vertcat(*cs)
+    system = InputAffineSystem.mechanical(
+        q,
+        dq,
+        blocks,
+        C,
+        g_f,
+        g_tau,
+        c,
+        p=p,
+        p_value=params.vector(),
+        state_names=state_names(n),
+        fictitious_names=force_names(n),
+        input_names=torque_names(n),
+        output_names=constraint_names(n),
+        extras={"M": mass, "C": C, "G_F": g_f, "G_tau": g_tau,
+                "tips": ca.vertcat(*tips), "T": energy},
+        name=f"{n}-arm parallel robot",
+    )
+    return RobotModel(
+        params=params,
+        system=system,
+        build_time_s=time.perf_counter() - t0,
+        cache_hit=hit,
+        _arm=arm,
+    )

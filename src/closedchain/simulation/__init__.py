@@ -1,0 +1,1 @@
+"""Simulation: scenarios, reference paths and time laws, the integration driver."""
