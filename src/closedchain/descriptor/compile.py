@@ -101,6 +101,38 @@ class NativeFunction:
             self._w.ctypes.data,
         )
 
+    def bind(self, fixed: dict[int, Any]) -> Any:
+        """A fast closure over the inputs not in ``fixed``, returning the first output.
+
+        The fixed inputs (parameters, gains) are written once into their buffers;
+        each call copies the free inputs in, runs the compiled code and returns a
+        copy of output 0.  This is the integrator's hot path.
+        """
+        for i, value in fixed.items():
+            self._in[i][:] = np.ravel(np.asarray(value, float), order="F")
+        free = [self._in[i] for i in range(len(self._in)) if i not in fixed]
+        f, ptrs, out0 = self._f, self._ptrs, self._out[0]
+
+        owner = self  # the closure must keep the buffers (and the library) alive
+
+        if len(free) == 1:
+            (b0,) = free
+
+            def call1(x: Any, _owner: NativeFunction = owner) -> np.ndarray:
+                b0[:] = x
+                f(*ptrs, 0)
+                return out0.copy()
+
+            return call1
+
+        def call(*args: Any, _owner: NativeFunction = owner) -> np.ndarray:
+            for buf, value in zip(free, args, strict=True):
+                buf[:] = value
+            f(*ptrs, 0)
+            return out0.copy()
+
+        return call
+
     def __call__(self, *args: Any) -> list[np.ndarray]:
         for buf, value in zip(self._in, args, strict=True):
             buf[:] = np.ravel(value, order="F")
@@ -119,6 +151,23 @@ class VMFunction:
         self.name = fun.name()
         self._fun = fun
 
+    def bind(self, fixed: dict[int, Any]) -> Any:
+        """Same contract as :meth:`NativeFunction.bind`."""
+        n = self._fun.n_in()
+        fixed_dm = {i: ca.DM(np.asarray(v, float)) for i, v in fixed.items()}
+        free = [i for i in range(n) if i not in fixed]
+        fun = self._fun
+
+        def call(*args: Any) -> np.ndarray:
+            full = [None] * n
+            for i, v in fixed_dm.items():
+                full[i] = v
+            for i, v in zip(free, args, strict=True):
+                full[i] = ca.DM(v)
+            return np.array(fun.call(full)[0]).ravel()
+
+        return call
+
     def __call__(self, *args: Any) -> list[np.ndarray]:
         out = self._fun.call([np.asarray(a, float) for a in args])
         return [np.array(o).ravel() if o.size2() == 1 else np.array(o) for o in out]
@@ -131,7 +180,9 @@ def _densified(fun: ca.Function) -> ca.Function:
     return ca.Function(fun.name(), ins, outs, fun.name_in(), fun.name_out(), {"cse": True})
 
 
-def compile_function(fun: ca.Function, *, native: bool | None = None) -> NativeFunction | VMFunction:
+def compile_function(
+    fun: ca.Function, *, native: bool | None = None
+) -> NativeFunction | VMFunction:
     """A fast callable for ``fun``: list of dense numpy outputs from numpy inputs.
 
     Parameters

@@ -1,0 +1,186 @@
+"""The result of a simulation: arrays, the CSV/JSON output contract, plots.
+
+``trajectory.csv`` and ``summary.json`` follow robot.md's output contract;
+both are written atomically.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from closedchain.cache import write_atomic
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationResult:
+    """A simulation run: samples, settings and statistics.
+
+    Attributes (arrays have one row per output sample)
+    ----------
+    t : (N,) time in s
+    q, dq : (N, 2n) joint angles (rad) and rates (rad/s)
+    tau : (N, n) drive torques (N m)
+    F : (N, 2(n-1)) joint forces F_1 ... F_(n-1) (N), the fictitious inputs x2
+    c : (N, 2(n-1)) constraint residuals (m)
+    tips : (N, n, 2) arm tips (m); ``tcp`` is arm 1's tip
+    energy : (N,) kinetic energy (J)
+    reference : (N, 2) or None, desired TCP position
+    y3 : (N,) or None, commanded prestress output (N m)
+    """
+
+    params: Any
+    scenario: Any
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    tau: np.ndarray
+    F: np.ndarray
+    c: np.ndarray
+    tips: np.ndarray
+    energy: np.ndarray
+    health: np.ndarray
+    reference: np.ndarray | None
+    y3: np.ndarray | None
+    settings: dict[str, Any]
+    stats: dict[str, Any]
+    consistent_start: bool
+    torque_free: bool
+    meta: dict[str, Any] = field(default_factory=dict)
+    error: str | None = None
+
+    @classmethod
+    def from_outputs(cls, *, params, scenario, t, x, out, n_out, reference, y3, settings,
+                     stats, consistent_start, torque_free, meta, error) -> SimulationResult:
+        n = params.n_arms
+        cols = {}
+        pos = 0
+        for key, size in n_out.items():
+            cols[key] = out[:, pos : pos + size]
+            pos += size
+        return cls(
+            params=params, scenario=scenario, t=t, q=x[:, : 2 * n], dq=x[:, 2 * n :],
+            tau=cols["u"], F=cols["F"], c=cols["c"],
+            tips=cols["tips"].reshape(-1, n, 2), energy=cols["T"][:, 0],
+            health=cols["health"][:, 0], reference=reference, y3=y3, settings=settings,
+            stats=stats, consistent_start=consistent_start, torque_free=torque_free,
+            meta=meta, error=error,
+        )
+
+    # ---------------------------------------------------------------- views
+    @property
+    def n_arms(self) -> int:
+        return self.params.n_arms
+
+    @property
+    def x(self) -> np.ndarray:
+        """The state ``x1 = [q, dq]`` per sample."""
+        return np.hstack([self.q, self.dq])
+
+    @property
+    def tcp(self) -> np.ndarray:
+        """Arm 1's tip, the controlled TCP position (N, 2)."""
+        return self.tips[:, 0, :]
+
+    @property
+    def tracking_error(self) -> np.ndarray | None:
+        """``tcp - reference`` (N, 2), or None without a reference."""
+        return None if self.reference is None else self.tcp - self.reference
+
+    @property
+    def max_constraint_residual(self) -> float:
+        """Largest |c| after the first 0.5 s (the whole run for a consistent start)."""
+        if self.t.size == 0:
+            return math.nan
+        mask = np.ones_like(self.t, bool) if self.consistent_start else self.t >= 0.5
+        if not mask.any():
+            return math.nan
+        return float(np.max(np.abs(self.c[mask])))
+
+    @property
+    def energy_drift_rel(self) -> float | None:
+        """(max T - min T) / T(0) where no torque acts, else None."""
+        if not self.torque_free or self.energy.size == 0 or self.energy[0] <= 0:
+            return None
+        return float((self.energy.max() - self.energy.min()) / self.energy[0])
+
+    def columns(self) -> tuple[list[str], np.ndarray]:
+        """The CSV columns of robot.md's output contract and their values."""
+        n = self.n_arms
+        qn = [f"q{i}{j}" for i in range(1, n + 1) for j in (1, 2)]
+        names = ["t", *qn, *("d" + s for s in qn), *(f"tau{i}" for i in range(1, n + 1)),
+                 *(f"F{i}{a}" for i in range(1, n) for a in "xy"), "x_tcp", "y_tcp",
+                 *(f"c{k}" for k in range(1, 2 * n - 1))]
+        data = [self.t[:, None], self.q, self.dq, self.tau, self.F, self.tcp, self.c]
+        if self.reference is not None:
+            names += ["x_ref", "y_ref"]
+            data.append(self.reference)
+        if self.y3 is not None:
+            names += ["y3_ref"]
+            data.append(self.y3[:, None])
+        names += ["kinetic_energy"]
+        data.append(self.energy[:, None])
+        return names, np.hstack(data)
+
+    def to_dict(self) -> dict[str, np.ndarray]:
+        """Column name -> array."""
+        names, data = self.columns()
+        return {nm: data[:, i] for i, nm in enumerate(names)}
+
+    def summary(self) -> dict[str, Any]:
+        """The summary.json content (robot.md's keys first)."""
+        return {
+            "wall_time_s": self.stats.get("wall_time_s"),
+            "build_time_s": self.stats.get("build_time_s"),
+            "n_rhs_evaluations": self.stats.get("n_rhs_evaluations"),
+            "max_constraint_residual": _finite_or_none(self.max_constraint_residual),
+            "energy_drift_rel": self.energy_drift_rel,
+            "status": "failed" if self.error else "ok",
+            "error": self.error,
+            "version": self.meta.get("version"),
+            "scenario": self.meta.get("scenario"),
+            "parameters": self.meta.get("parameters"),
+            "solver": {k: self.settings.get(k) for k in ("method", "rtol", "atol", "dt")},
+            "settings": self.settings,
+            "statistics": self.stats,
+            "n_samples": int(self.t.size),
+            "t_end": float(self.t[-1]) if self.t.size else None,
+            "consistent_start": self.consistent_start,
+            "initial_residual": self.meta.get("initial_residual"),
+            "start_tcp_target": self.meta.get("start_tcp_target"),
+            "max_tracking_error": (None if self.tracking_error is None or not self.t.size
+                                   else float(np.max(np.linalg.norm(self.tracking_error,
+                                                                    axis=1)))),
+        }
+
+    def save(self, out_dir: str | Path) -> dict[str, Path]:
+        """Write ``trajectory.csv`` and ``summary.json`` into ``out_dir`` (atomically)."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        names, data = self.columns()
+        buf = io.StringIO()
+        writer = csv.writer(buf, lineterminator="\n")
+        writer.writerow(names)
+        for row in data:
+            writer.writerow([repr(float(v)) for v in row])
+        paths = {"trajectory": out / "trajectory.csv", "summary": out / "summary.json"}
+        write_atomic(paths["trajectory"], buf.getvalue())
+        write_atomic(paths["summary"], json.dumps(self.summary(), indent=2) + "\n")
+        return paths
+
+    def plot(self, out_dir: str | Path | None = None, **kw: Any) -> dict[str, Any]:
+        """The paper's figures (see :mod:`closedchain.plotting`)."""
+        from closedchain.plotting import plot_all
+
+        return plot_all(self, out_dir, **kw)
+
+
+def _finite_or_none(v: float) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(v)
