@@ -5,6 +5,53 @@ parallel robot using invariant manifolds": subsystems by Lagrange, closure
 constraints kept as algebraic equations, the constraint forces read as
 fictitious inputs, the constraint dynamics algorithm for the manifold N of
 admissible states and a feedback that makes N invariant and attractive.
+
+Public API (imported lazily, so ``import closedchain`` is cheap)::
+
+    closedchain.simulate(scenario, params, method=..., rtol=..., atol=..., dt=...)
+    closedchain.analyze_robot(params) -> (model, cda_result, coupling_feedback)
+    closedchain.build_robot(params) -> RobotModel
+    closedchain.constraint_dynamics(system, x0) -> ConstraintDynamicsResult
+    closedchain.coupling_feedback(cda_result, poles) -> CouplingFeedback
+    closedchain.InputAffineSystem.from_sympy(...)
+    closedchain.default_parameters(n_arms), load_parameters(path), save_parameters(p, path)
+    closedchain.get_scenario(name_or_file), load_scenario(path)
 """
 
+from __future__ import annotations
+
+from importlib import import_module
+from typing import Any
+
 __version__ = "0.1.0"
+
+_API = {
+    "simulate": "closedchain.simulation.simulate",
+    "build_closed_loop": "closedchain.simulation.simulate",
+    "SimulationResult": "closedchain.simulation.results",
+    "analyze_robot": "closedchain.analysis",
+    "build_robot": "closedchain.model.robot",
+    "RobotModel": "closedchain.model.robot",
+    "constraint_dynamics": "closedchain.cda.algorithm",
+    "ConstraintDynamicsResult": "closedchain.cda.algorithm",
+    "coupling_feedback": "closedchain.feedback.coupling",
+    "CouplingFeedback": "closedchain.feedback.coupling",
+    "io_linearization": "closedchain.feedback.linearization",
+    "InputAffineSystem": "closedchain.descriptor.system",
+    "RobotParameters": "closedchain.params",
+    "ArmParameters": "closedchain.params",
+    "default_parameters": "closedchain.params",
+    "load_parameters": "closedchain.params",
+    "save_parameters": "closedchain.params",
+    "Scenario": "closedchain.simulation.scenario",
+    "get_scenario": "closedchain.simulation.scenario",
+    "load_scenario": "closedchain.simulation.scenario",
+}
+
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _API:
+        return getattr(import_module(_API[name]), name)
+    raise AttributeError(f"module 'closedchain' has no attribute {name!r}")

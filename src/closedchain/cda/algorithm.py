@@ -166,7 +166,11 @@ class ConstraintDynamicsResult:
         for st in self.steps:
             rank = "-" if st.rank_MB is None else str(st.rank_MB)
             new = ", ".join(st.new_restrictions) if st.new_restrictions else "none"
-            psi = "" if st.psi_max_on_N is None else f", max|psi| on N^{st.k - 1} {st.psi_max_on_N:.1e}"
+            psi = (
+                ""
+                if st.psi_max_on_N is None
+                else f", max|psi| on N^{st.k - 1} {st.psi_max_on_N:.1e}"
+            )
             lines.append(
                 f"  step {st.k}: restrictions in {st.n_restrictions_in}, rank M_B {rank}, "
                 f"new {st.n_new_restrictions} ({new}){psi}"

@@ -1,0 +1,117 @@
+"""The ``simulate`` and ``reproduce`` commands (robot.md output contract)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from closedchain.errors import ScenarioError, SimulationError
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not v > 0 or v != v or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
+    return v
+
+
+def add_commands(add: Any) -> None:
+    from closedchain.simulation.simulate import (
+        DEFAULT_ATOL,
+        DEFAULT_DT,
+        DEFAULT_METHOD,
+        DEFAULT_RTOL,
+        METHODS,
+    )
+
+    def integrator_options(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD,
+                       help=f"solve_ivp method (default {DEFAULT_METHOD})")
+        p.add_argument("--rtol", type=_positive_float, default=DEFAULT_RTOL,
+                       help=f"relative tolerance (default {DEFAULT_RTOL:g})")
+        p.add_argument("--atol", type=_positive_float, default=DEFAULT_ATOL,
+                       help=f"absolute tolerance (default {DEFAULT_ATOL:g})")
+        p.add_argument("--dt", type=_positive_float, default=DEFAULT_DT,
+                       help=f"output sample period in s (default {DEFAULT_DT:g})")
+        p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = add("simulate", "simulate a scenario (free, torque, paper or a .toml file) and write "
+            "trajectory.csv and summary.json")
+    p.add_argument("scenario", metavar="SCENARIO",
+                   help="built-in name (free = S1, torque = S2, paper = S3) or a scenario file")
+    p.add_argument("--out", metavar="DIR", default="out", help="output folder (default out)")
+    p.add_argument("--plot", action="store_true", help="also write the figures as PNG")
+    integrator_options(p)
+    p.set_defaults(func=cmd_simulate)
+
+    p = add("reproduce", "run S3 (the paper's section 4) and write the paper's figures 3-5, "
+            "torques, tracking error and an animation")
+    p.add_argument("--out", metavar="DIR", default="out/paper",
+                   help="output folder (default out/paper)")
+    p.add_argument("--no-animation", action="store_true", help="skip the GIF")
+    integrator_options(p)
+    p.set_defaults(func=cmd_reproduce)
+
+
+def _run(args: argparse.Namespace, scenario: str):
+    from closedchain.cli import _params
+    from closedchain.simulation.simulate import simulate
+
+    params = _params(args.params)
+    progress = not args.no_progress and sys.stderr.isatty()
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(f"--out {out}: exists and is not a folder")
+    try:
+        return simulate(scenario, params, method=args.method, rtol=args.rtol, atol=args.atol,
+                        dt=args.dt, progress=progress), out
+    except SimulationError as exc:
+        if exc.partial is not None:
+            exc.partial.save(out)
+            raise SimulationError(f"{exc} -- partial results up to t = "
+                                  f"{exc.partial.t[-1] if exc.partial.t.size else 0:.6g} s "
+                                  f"written to {out}/", t=exc.t) from None
+        raise
+
+
+def _report(result, paths) -> None:
+    s = result.summary()
+    resid = s["max_constraint_residual"]
+    drift = s["energy_drift_rel"]
+    print(f"{result.scenario.name}: {s['n_samples']} samples to t = {s['t_end']:.4g} s, "
+          f"integration {s['wall_time_s']:.3f} s, {s['n_rhs_evaluations']} rhs evaluations, "
+          f"build {s['build_time_s']:.2f} s")
+    extra = f"max |c| {resid:.3g} m" if resid is not None else ""
+    if drift is not None:
+        extra += f", energy drift {drift:.3g}"
+    if s["max_tracking_error"] is not None:
+        extra += f", max TCP error {s['max_tracking_error']:.3g} m"
+    print("  " + extra)
+    for p in paths:
+        print(f"  wrote {p}")
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    result, out = _run(args, args.scenario)
+    paths = list(result.save(out).values())
+    if args.plot:
+        paths += list(result.plot(out).values())
+    _report(result, paths)
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    result, out = _run(args, "paper")
+    paths = list(result.save(out).values())
+    paths += list(result.plot(out).values())
+    if not args.no_animation:
+        from closedchain.animation import animate
+
+        paths.append(animate(result, out / "robot.gif"))
+    _report(result, paths)
+    return 0
