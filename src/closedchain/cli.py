@@ -176,12 +176,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a usage error (already printed)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USER_ERROR
     try:
         return int(args.func(args) or 0)
     except ClosedChainError as exc:
         msg = str(exc).rstrip()
         print(f"closedchain: error: {msg}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except OSError as exc:  # unwritable output folder, full disk, ...
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        print(f"closedchain: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return EXIT_USER_ERROR
     except KeyboardInterrupt:
         print("closedchain: interrupted", file=sys.stderr)
