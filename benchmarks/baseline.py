@@ -259,7 +259,8 @@ def main() -> None:
     res = simulate_s3(model)
     print(f"S3 baseline: wall {res['wall_time_s']:.3f} s, nfev {res['nfev']}, "
           f"{res['us_per_rhs']:.1f} us per RHS evaluation")
-    print(f"max |sum tau - y3| = {np.max(np.abs(res['tau'].sum(1) - [y3_at(t) for t in res['t']])):.2e}")
+    y3 = np.array([y3_at(t) for t in res["t"]])
+    print(f"max |sum tau - y3| = {np.max(np.abs(res['tau'].sum(1) - y3)):.2e} N m")
     print(f"max |c| after 0.5 s = {np.max(np.abs(res['c'][res['t'] >= 0.5])):.2e} m")
 
 

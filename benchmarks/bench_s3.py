@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{', baseline lambdified with cse' if args.cse else ''}")
     print(f"{'':28s}{'ours':>12s}{'baseline':>12s}{'ratio':>10s}")
     rows = [
-        ("build (s)", build_ours, build_base),
+        ("build, warm cache (s)", build_ours, build_base),
         ("integration wall time (s)", wo, wb),
         ("simulate() end to end (s)", ours_e2e, base_e2e),
         ("nfev", so["n_rhs_evaluations"], base["nfev"]),

@@ -32,13 +32,19 @@ def cache_enabled() -> bool:
     return not os.environ.get("CLOSEDCHAIN_NO_CACHE")
 
 
-def source_fingerprint(*modules: object) -> str:
-    """A hash of the package version and of the given modules' source files."""
+def source_fingerprint(*modules: str) -> str:
+    """A hash of the package version and of the named modules' source files.
+
+    The modules are located, not imported (so a warm start does not pay for
+    importing sympy just to compute the cache key).
+    """
+    import importlib.util
+
     h = hashlib.sha256(f"{closedchain.__version__}/{_CACHE_FORMAT}".encode())
-    for mod in modules:
-        path = getattr(mod, "__file__", None)
-        if path:
-            h.update(Path(path).read_bytes())
+    for name in modules:
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.origin:
+            h.update(Path(spec.origin).read_bytes())
     return h.hexdigest()[:20]
 
 

@@ -49,10 +49,7 @@ def _build_arm_function_text() -> str:
 
 def arm_function() -> tuple[ca.Function, bool]:
     """The arm's equations (eq. 8) as a CasADi function, and whether the cache had it."""
-    from closedchain.descriptor import compile as compile_mod
-    from closedchain.model import arm as arm_mod
-
-    key = cache.source_fingerprint(arm_mod, compile_mod)
+    key = cache.source_fingerprint("closedchain.model.arm", "closedchain.descriptor.compile")
     text, hit = cache.cached_text("arm", key, _build_arm_function_text)
     return ca.Function.deserialize(text), hit
 
