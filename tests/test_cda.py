@@ -159,6 +159,19 @@ def test_robot_report_matches_contract(robot):
     assert [s["n_new_restrictions"] for s in rep["steps"]] == [4, 4, 0]
 
 
+@pytest.mark.parametrize("rate_spread", [0.0, None], ids=["no-spread", "angles-only"])
+def test_robot_at_rest_without_rate_spread(rate_spread):
+    """At rest c' = J dq is zero at every sample point when the rates are not spread, yet
+    it does not vanish on N^0 (its gradient [dJ/dq dq, J] is not in the span of
+    dc = [J, 0]); the algorithm must still find the 4 level-1 restrictions, k* = 2,
+    dim N = 4 (the hand result of test_robot_steps_ranks_and_dimensions)."""
+    model = build_robot(default_parameters(3))
+    spread = 0.0 if rate_spread == 0.0 else np.r_[np.full(6, 0.05), np.zeros(6)]
+    cda = constraint_dynamics(model.system, nominal_state(model.params), spread=spread)
+    assert [st.rank_MB for st in cda.steps] == [None, 0, 4]
+    assert (cda.k_star, cda.manifold_dim) == (2, 4)
+
+
 # ----------------------------------------------------------------- singular robot
 def singular_five_bar():
     """A five-bar with bases (0, 0) and (0.5, 0) and the TCP at (0.6, 0).
@@ -251,6 +264,13 @@ def test_pendulum_lie_derivatives(pendulum_cda):
                                    dx * dx + dy * dy - G_P * y, rtol=1e-14, atol=1e-14)
         np.testing.assert_allclose(evaluate(cda, cda.MB, state)[1, 0],
                                    -(x * x + y * y) / M_P, rtol=1e-14)
+
+
+def test_pendulum_at_rest_at_the_bottom_without_spread():
+    """The same hand result from the single (special) point x0 = (0, -L, 0, 0)."""
+    system = pendulum.pendulum_system(m=M_P, L=L_P, g=G_P)
+    cda = constraint_dynamics(system, [0.0, -L_P, 0.0, 0.0], spread=0.0)
+    assert (cda.k_star, cda.manifold_dim) == (2, 2)
 
 
 def test_pendulum_example_main(capsys):

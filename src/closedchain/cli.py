@@ -186,6 +186,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         msg = str(exc).rstrip()
         print(f"closedchain: error: {msg}", file=sys.stderr)
         return EXIT_USER_ERROR
+    except BrokenPipeError:  # before OSError: `closedchain model | head` is not an error
+        return 0
     except OSError as exc:  # unwritable output folder, full disk, ...
         where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
         print(f"closedchain: error: {exc.strerror or exc}{where}", file=sys.stderr)
@@ -193,8 +195,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("closedchain: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:
-        return 0
     except Exception as exc:  # noqa: BLE001 - last line of defence: no traceback
         if os.environ.get("CLOSEDCHAIN_DEBUG"):
             raise

@@ -178,8 +178,9 @@ class ConstraintDynamicsResult:
         lines.append(
             f"  k* = {self.k_star}; {self.n_restrictions} restrictions; dim N = "
             f"{self.manifold_dim} in {s.state_dim}"
-            + (f"; {self.dof:g} degrees of freedom" if self.dof is not None else "")
-            + f"; {self.free_inputs} free inputs"
+            + (f"; {self.dof:g} degree{'s' if self.dof != 1 else ''} of freedom"
+               if self.dof is not None else "")
+            + f"; {self.free_inputs} free input{'s' if self.free_inputs != 1 else ''}"
         )
         lines.append(
             f"  regular at all {self.n_points} checked points (rank tolerance {self.rank_tol:g})"
@@ -366,16 +367,23 @@ def constraint_dynamics(
         psi_near = [np.array(psi_f(pt, p_val)[0]).ravel() for pt in near]
         scale = max(1.0, max(float(np.max(np.abs(v), initial=0.0)) for v in psi_near))
         psi_max = max(float(np.max(np.abs(v), initial=0.0)) for v in psi_on)
+        jac_on = [np.array(jphi_f(pt, p_val)) for pt in on]
+        jpsi_on = [np.array(psi_f(pt, p_val)[1]) for pt in on]
+        base_rank = phi.numel()
+        # psi_i vanishes on N^{k-1} only if it is zero at the points on it *and* its
+        # differential lies in the span of dphi there (a function that vanishes on a
+        # submanifold has no tangential derivative).  The second, first-order test catches
+        # sample points where psi_i happens to be zero (e.g. states at rest, where
+        # c' = J dq is zero at every point of a zero rate spread).
         nonzero = [i for i in range(len(psi_rows))
-                   if max(abs(v[i]) for v in psi_on) > zero_tol * scale]
+                   if max(abs(v[i]) for v in psi_on) > zero_tol * scale
+                   or any(_rank(np.vstack([jp, jq[[i]]]), rank_tol) > base_rank
+                          for jp, jq in zip(jac_on, jpsi_on, strict=True))]
         if not nonzero:
             steps.append(CDAStep(k, phi.numel(), r_k, 0, (), psi_max))
             return _finish(s, steps, restrictions, k, top, phi, ma, mb, rank_tol, pts)
         # new independent restrictions among the non-vanishing rows of psi
-        jac_on = [np.array(jphi_f(pt, p_val)) for pt in on]
-        jpsi_on = [np.array(psi_f(pt, p_val)[1]) for pt in on]
         chosen: list[int] = []
-        base_rank = phi.numel()
         for i in nonzero:
             trial = chosen + [i]
             if all(_rank(np.vstack([jp, jq[trial]]), rank_tol) == base_rank + len(trial)
