@@ -149,3 +149,27 @@ def test_reproduce_writes_figures(tmp_path):
     expected = np.where(t >= 2.0, -10.0, 0.0)
     np.testing.assert_allclose(data[:, i : i + 3].sum(axis=1), expected, atol=1e-9)
     assert "x_ref" in header and "y_ref" in header
+
+
+def test_near_singular_stop_keeps_partial_results(tmp_path, capsys, monkeypatch):
+    """The stop mechanism: when the health measure |det D| / prod ||D_i|| drops below
+    the threshold, the run stops with the time and condition numbers, and the samples
+    computed so far are written.  The threshold is raised to 0.22 here so that the
+    ordinary S3 motion trips it (a real singularity cannot be reached by a path the
+    workspace check lets through)."""
+    import closedchain.simulation.simulate as sim
+
+    monkeypatch.setattr(sim, "HEALTH_MIN", 0.22)  # S3 starts at 0.243, dips to 0.212
+    out = tmp_path / "stop"
+    code = main(["simulate", "paper", "--out", str(out), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "near-singular configuration at t = " in err
+    assert "condition number" in err and "partial results" in err
+    assert "Traceback" not in err
+    header, data = _read_csv(out / "trajectory.csv")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["error"]
+    # the samples end before the stop time named in the message
+    t_stop = float(err.split("at t = ")[1].split(" s")[0])
+    assert data.shape[0] >= 1 and data[-1, 0] <= t_stop + 1e-12

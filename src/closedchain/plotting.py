@@ -44,28 +44,39 @@ def draw_robot(ax: Any, params: Any, q: np.ndarray, *, color: str = "C0", alpha:
 
 
 def fig_robot(result: Any, instants: int = 5):
+    """Figure 3: the robot at several instants (left) and, zoomed, the tips (right)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.5, 6))
+    fig, (ax, zoom) = plt.subplots(1, 2, figsize=(11, 5.5))
     t = result.t
     times = [0.0, 0.05, 0.1, 0.3][: max(1, instants - 1)] + [float(t[-1])]
     cmap = plt.get_cmap("viridis")
     for k, tk in enumerate(times):
         i = int(np.argmin(np.abs(t - tk)))
-        draw_robot(ax, result.params, result.q[i], color=cmap(k / max(len(times) - 1, 1)),
-                   alpha=0.85, label=f"t = {t[i]:.2f} s")
+        for a in (ax, zoom):
+            draw_robot(a, result.params, result.q[i], color=cmap(k / max(len(times) - 1, 1)),
+                       alpha=0.85, label=f"t = {t[i]:.2f} s")
     for a in range(result.n_arms):
-        ax.plot(result.tips[:, a, 0], result.tips[:, a, 1], lw=0.8, alpha=0.7,
-                label=f"tip of arm {a + 1}")
-    if result.reference is not None:
-        ax.plot(result.reference[:, 0], result.reference[:, 1], "k--", lw=1.2,
-                label="desired TCP path")
-    ax.plot(result.tcp[:, 0], result.tcp[:, 1], "r-", lw=1.0, label="actual TCP (arm 1 tip)")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x in m")
-    ax.set_ylabel("y in m")
-    ax.set_title("Figure 3: numerical integration of the controlled system")
-    ax.legend(fontsize=7, loc="best")
-    ax.grid(alpha=0.3)
+        zoom.plot(result.tips[:, a, 0], result.tips[:, a, 1], lw=1.0, alpha=0.8,
+                  label=f"tip of arm {a + 1}")
+        zoom.plot(*result.tips[0, a], "x", color="k", ms=6)
+    for a in (ax, zoom):
+        if result.reference is not None:
+            a.plot(result.reference[:, 0], result.reference[:, 1], "k--", lw=1.2,
+                   label="desired TCP path")
+        a.plot(result.tcp[:, 0], result.tcp[:, 1], "r-", lw=1.0, label="actual TCP")
+        a.set_aspect("equal")
+        a.set_xlabel("x in m")
+        a.set_ylabel("y in m")
+        a.grid(alpha=0.3)
+    pts = np.vstack([result.tips.reshape(-1, 2)]
+                    + ([result.reference] if result.reference is not None else []))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = 0.1 * max(hi - lo) + 1e-3
+    zoom.set_xlim(lo[0] - pad, hi[0] + pad)
+    zoom.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_title("Figure 3: the robot at several instants")
+    zoom.set_title("zoom: tips pulled together (x: start), TCP path")
+    zoom.legend(fontsize=7, loc="best")
     return fig
 
 

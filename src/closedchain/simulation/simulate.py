@@ -343,6 +343,10 @@ def simulate(
             w[6] = y3
         return w
 
+    def drive(t: float, y3: float) -> np.ndarray:
+        """The second input of the compiled functions: torques or the reference vector."""
+        return u_const if w is None else fill_w(t, y3)
+
     prog = _Progress(progress, T)
     rhs_f, jac_f, health_f = cl.rhs, cl.jac, cl.health
     n_state = x0.size
@@ -360,32 +364,25 @@ def simulate(
         t_keep = np.clip(t_samples[mask], ta, tb)
         # tb is always evaluated (the next segment starts there), kept only if a sample
         t_eval = t_keep if (t_keep.size and t_keep[-1] == tb) else np.r_[t_keep, tb]
-        if cl.controller is None:
-            def rhs(t, x, _u=u_const):
-                counter[0] += 1
-                if counter[0] & 255 == 0:
-                    prog.update(t)
-                return rhs_f(x, _u)
-            jac = (lambda t, x, _u=u_const: jac_f(x, _u).reshape(n_state, n_state, order="F")) \
-                if jac_f is not None else None
-            events = None
-            # free or torque-driven: only the coupling matrix can become singular
-            def ev(t, x, _u=u_const):
-                return health_f(x, _u)[0] - HEALTH_MIN
-        else:
-            def rhs(t, x, _y3=y3):
-                counter[0] += 1
-                if counter[0] & 255 == 0:
-                    prog.update(t)
-                return rhs_f(x, fill_w(t, _y3))
-            jac = (lambda t, x, _y3=y3: jac_f(x, fill_w(t, _y3)).reshape(
-                n_state, n_state, order="F")) if jac_f is not None else None
 
-            def ev(t, x, _y3=y3):
-                return health_f(x, fill_w(t, _y3))[0] - HEALTH_MIN
+        def rhs(t, x, _y3=y3):
+            counter[0] += 1
+            if counter[0] & 255 == 0:
+                prog.update(t)
+            return rhs_f(x, drive(t, _y3))
+
+        def ev(t, x, _y3=y3):  # terminal: a near-singular coupling or decoupling matrix
+            return health_f(x, drive(t, _y3))[0] - HEALTH_MIN
+
         ev.terminal = True
-        events = ev
-        kw: dict[str, Any] = {"rtol": rtol, "atol": atol, "events": events}
+        jac = None
+        if jac_f is not None:
+            def jac(t, x, _y3=y3):
+                return jac_f(x, drive(t, _y3)).reshape(n_state, n_state, order="F")
+        if ev(ta, x) < 0:  # events only see sign changes: check the segment's start
+            failure = SimulationError(_singularity_message(cl, x, ta, drive(ta, y3)), t=ta)
+            break
+        kw: dict[str, Any] = {"rtol": rtol, "atol": atol, "events": ev}
         if jac is not None:
             kw["jac"] = jac
         tw = time.perf_counter()
@@ -400,7 +397,7 @@ def simulate(
         if sol.status == 1 and sol.t_events[0].size:
             te = float(sol.t_events[0][0])
             xe = sol.y_events[0][0]
-            msg = _singularity_message(cl, xe, te, fill_w(te, y3) if w is not None else u_const)
+            msg = _singularity_message(cl, xe, te, drive(te, y3))
             failure = SimulationError(msg, t=te)
             break
         if sol.status < 0:
@@ -420,10 +417,8 @@ def simulate(
     out = np.zeros((tt.size, nout))
     refs = np.zeros((tt.size, 2)) if reference is not None else None
     for k in range(tt.size):
-        if cl.controller is None:
-            out[k] = cl.outputs(xx[k], u_const)
-        else:
-            out[k] = cl.outputs(xx[k], fill_w(tt[k], y3s[k]))
+        out[k] = cl.outputs(xx[k], drive(tt[k], y3s[k]))
+        if refs is not None:
             refs[k] = w[[0, 3]]
     settings = {
         "method": method, "rtol": rtol, "atol": atol, "dt": dt,
@@ -433,7 +428,7 @@ def simulate(
         "relative_degrees": list(cl.controller.relative_degrees) if cl.controller else None,
         "breakpoints": breaks,
     }
-    c0 = cl.outputs(x0, u_const if cl.controller is None else fill_w(0.0, y3_at(0.0)))
+    c0 = cl.outputs(x0, drive(0.0, y3_at(0.0)))
     consistent = _is_consistent(cl, x0)
     result = SimulationResult.from_outputs(
         params=params,
