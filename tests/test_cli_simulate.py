@@ -173,3 +173,21 @@ def test_near_singular_stop_keeps_partial_results(tmp_path, capsys, monkeypatch)
     # the samples end before the stop time named in the message
     t_stop = float(err.split("at t = ")[1].split(" s")[0])
     assert data.shape[0] >= 1 and data[-1, 0] <= t_stop + 1e-12
+
+
+def test_analyze_json_reports_irregular(monkeypatch, capsys):
+    """A failing rank assumption still yields the JSON report (regular false, where)."""
+    import closedchain.analysis as analysis
+    from closedchain.errors import RankConditionError
+
+    def fail(params):
+        raise RankConditionError("step 2: rank M_B^2 is not constant", step=2,
+                                 what="rank M_B", rank=3, expected=4, point=np.zeros(12))
+
+    monkeypatch.setattr(analysis, "analyze_robot", fail)
+    assert main(["analyze", "--format", "json"]) == 2
+    cap = capsys.readouterr()
+    report = json.loads(cap.out)
+    assert report["regular"] is False
+    assert report["error"]["step"] == 2 and report["error"]["rank"] == 3
+    assert "rank M_B^2" in cap.err and "Traceback" not in cap.err

@@ -111,9 +111,18 @@ def _params_dict(params) -> dict:
 # ------------------------------------------------------------------ analyze
 def cmd_analyze(args: argparse.Namespace) -> int:
     from closedchain.analysis import analyze_robot
+    from closedchain.errors import RankConditionError
 
     params = _params(args.params)
-    _, cda, fb = analyze_robot(params)
+    try:
+        _, cda, fb = analyze_robot(params)
+    except RankConditionError as exc:
+        if args.format == "json":  # the report still says what failed, where
+            point = None if exc.point is None else [float(v) for v in exc.point]
+            print(json.dumps({"regular": False, "version": __version__, "error": {
+                "message": str(exc), "step": exc.step, "what": exc.what, "rank": exc.rank,
+                "expected": exc.expected, "point": point}}, indent=2))
+        raise
     if args.format == "json":
         report = cda.report()
         report["coupling_poles"] = [list(p) for p in fb.poles]
