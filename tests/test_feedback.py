@@ -250,3 +250,21 @@ def test_pendulum_error_dynamics_off_N(pendulum_fb):
         ddc = x[2] ** 2 + x[3] ** 2 + x[0] * xdot[2] + x[1] * xdot[3]
         scale = abs(ddc) + 50 * abs(dc) + 625 * abs(c)
         assert abs(ddc + 50 * dc + 625 * c) <= 1e-12 * scale
+
+
+def test_all_eight_coupling_poles_chain_after_chain(robots):
+    """Eight distinct poles, two per constraint in order c1..c4: constraint k obeys
+    c_k'' - (p1 + p2) c_k' + p1 p2 c_k = 0 with its own pair (worked out per pair)."""
+    model, cda, _ = robots[3]
+    poles = [-10.0, -20.0, -30.0, -40.0, -50.0, -60.0, -70.0, -80.0]
+    fb = coupling_feedback(cda, poles)
+    alpha1 = np.array([30.0, 70.0, 110.0, 150.0])
+    alpha0 = np.array([200.0, 1200.0, 3000.0, 5600.0])
+    rng = np.random.default_rng(8)
+    for _ in range(5):
+        x = random_state_off_N(model.params, rng)
+        xdot = fb.vector_field(x, rng.standard_normal(3))
+        c, dc, ddc = residual_derivatives(model.params, x, xdot)
+        res = ddc + alpha1 * dc + alpha0 * c
+        scale = np.abs(ddc) + alpha1 * np.abs(dc) + alpha0 * np.abs(c)
+        assert np.all(np.abs(res) <= 1e-12 * scale), (res, scale)

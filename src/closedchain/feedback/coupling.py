@@ -52,6 +52,23 @@ def expand_poles(poles: Sequence[float], order: int, what: str = "coupling") -> 
     )
 
 
+def _split_poles(poles: Sequence[float], orders: Sequence[int], what: str) -> list[tuple]:
+    """Poles per chain: one list for every chain, or all of them in chain order.
+
+    ``poles`` may hold one value (all poles there), one value per level of a
+    chain (the same for every chain), or ``sum(orders)`` values (e.g. "all eight
+    coupling poles", chain after chain).
+    """
+    poles = tuple(float(p) for p in poles)
+    if len(poles) == sum(orders) and len(set(orders)) > 0 and len(poles) != max(orders):
+        out, pos = [], 0
+        for order in orders:
+            out.append(poles[pos : pos + order])
+            pos += order
+        return out
+    return [expand_poles(poles, order, what) for order in orders]
+
+
 @dataclass(frozen=True, eq=False)
 class CouplingFeedback:
     """``u_e = r(x1) + f(x1) u~`` for simulation on the attractive manifold N.
@@ -125,8 +142,9 @@ def coupling_feedback(
     cda : ConstraintDynamicsResult
     poles : sequence of float
         Poles of every constraint's error dynamics: one value (used for every
-        derivative level) or one per level of the chains (default ``-25, -25``:
-        ``c'' + 50 c' + 625 c = 0``, robot.md).
+        derivative level), one per level of the chains (default ``-25, -25``:
+        ``c'' + 50 c' + 625 c = 0``, robot.md) or all of them, chain after chain
+        (eight for the default robot).
 
     Raises
     ------
@@ -184,7 +202,7 @@ def coupling_feedback(
                 step=cda.k_star, what="rank M_B1", rank=rk, expected=pc, point=pt,
             )
     # attraction: v_top = -sum_l alpha_l phi_l over each chain (eq. 24)
-    chain_poles = [expand_poles(poles, len(ch)) for ch in order]
+    chain_poles = _split_poles(poles, [len(ch) for ch in order], "coupling")
     n_alpha = sum(len(ch) for ch in order)
     alpha = ca.SX.sym("alpha", n_alpha)
     alpha_value = np.concatenate([characteristic_coefficients(pl) for pl in chain_poles])

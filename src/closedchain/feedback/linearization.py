@@ -27,8 +27,8 @@ import numpy as np
 from closedchain.errors import ModelError
 from closedchain.feedback.coupling import (
     CouplingFeedback,
+    _split_poles,
     characteristic_coefficients,
-    expand_poles,
 )
 
 
@@ -126,7 +126,8 @@ def io_linearization(
         rhos.append(len(lie) - 1)
         bs.append(lie)
         ys.append(out.h)
-    chain_poles = [expand_poles(poles, r, "tracking") if r else () for r in rhos]
+    split = _split_poles(poles, [r for r in rhos if r], "tracking")
+    chain_poles = [split.pop(0) if r else () for r in rhos]
     kappa_value = np.concatenate(
         [characteristic_coefficients(pl) for pl in chain_poles if pl] or [np.zeros(0)]
     )
