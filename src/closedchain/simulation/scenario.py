@@ -15,12 +15,15 @@ Scenario file layout (all keys optional unless said otherwise)::
     tcp_velocity = [0.0, 0.0]       # m/s, consistent joint velocities
     angle_offsets_deg = [5, -4, -3, 2, 4, -3]   # added to the joint angles
     # q = [...]; dq = [...]          # or explicit joint angles/rates (rad, rad/s)
-    [input]
-    torques = [0.2, -0.1, 0.05]     # N m, constant (default: all zero)
+    # either constant torques ...
+    # [input]
+    # torques = [0.2, -0.1, 0.05]   # N m, constant (default: all zero)
+    # ... or the controller (the two exclude each other)
     [controller]                    # present: track the path with arm 1's tip
     tracking_poles = [-5.0, -5.0]
     coupling_poles = [-25.0, -25.0]
-    extra_outputs = [[1, 1, 1, 1]]  # weights on tau of the relative-degree-0 outputs
+    extra_outputs = [[1, 1, 1, 1], [1, -1, 1, -1]]  # > 3 arms: n-2 rows of weights on
+                                    # tau (relative degree 0); prestress acts on the first
     [[controller.path]]             # segments from the start TCP
     line = 0.06                     # m (optional heading_deg)
     [[controller.path]]

@@ -215,6 +215,12 @@ def start_state(params: RobotParameters, scenario: Scenario) -> tuple[np.ndarray
     return np.r_[q, dq], p_s
 
 
+class _NonFinite(ArithmeticError):
+    def __init__(self, t: float) -> None:
+        super().__init__(t)
+        self.t = t
+
+
 class _Progress:
     def __init__(self, enabled: bool, total: float) -> None:
         self.bar = None
@@ -369,7 +375,10 @@ def simulate(
             counter[0] += 1
             if counter[0] & 255 == 0:
                 prog.update(t)
-            return rhs_f(x, drive(t, _y3))
+            v = rhs_f(x, drive(t, _y3))
+            if not math.isfinite(v.sum()):  # else scipy's step loop may never end
+                raise _NonFinite(t)
+            return v
 
         def ev(t, x, _y3=y3):  # terminal: a near-singular coupling or decoupling matrix
             return health_f(x, drive(t, _y3))[0] - HEALTH_MIN
@@ -386,7 +395,15 @@ def simulate(
         if jac is not None:
             kw["jac"] = jac
         tw = time.perf_counter()
-        sol = solve_ivp(rhs, (ta, tb), x, method=method, t_eval=t_eval, **kw)
+        try:
+            sol = solve_ivp(rhs, (ta, tb), x, method=method, t_eval=t_eval, **kw)
+        except _NonFinite as exc:
+            wall += time.perf_counter() - tw
+            failure = SimulationError(
+                f"the right-hand side became non-finite at t = {exc.t:.6g} s (a singular "
+                "configuration or a diverging state); results up to t = "
+                f"{ta:.6g} s are kept", t=exc.t)
+            break
         wall += time.perf_counter() - tw
         stats["nfev"] += sol.nfev
         stats["njev"] += sol.njev

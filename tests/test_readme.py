@@ -1,0 +1,43 @@
+"""The README's file examples are valid: they load, and mean what the README says."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from closedchain.params import default_parameters, load_parameters
+from closedchain.simulation.scenario import S3, load_scenario
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _toml_blocks() -> list[str]:
+    return re.findall(r"```toml\n(.*?)```", README.read_text(), flags=re.S)
+
+
+def test_readme_parameter_example_is_the_default_robot(tmp_path):
+    block = next(b for b in _toml_blocks() if "[[robot.arms]]" in b)
+    f = tmp_path / "robot.toml"
+    f.write_text(block)
+    p = load_parameters(f)
+    # the README prints A3's y to 16 digits (0.5196152422706632, robot.md's value);
+    # 0.3*sqrt(3) rounds to ...631: equal to one ulp
+    np.testing.assert_allclose(p.vector(), default_parameters().vector(), rtol=0,
+                               atol=2 * math.ulp(0.52))
+
+
+def test_readme_scenario_example_is_s3(tmp_path):
+    block = next(b for b in _toml_blocks() if "[scenario]" in b)
+    f = tmp_path / "s.toml"
+    f.write_text(block)
+    sc = load_scenario(f)
+    assert sc.duration == S3.duration
+    assert sc.start.tcp_offset == S3.start.tcp_offset
+    assert sc.start.angle_offsets_deg == S3.start.angle_offsets_deg
+    assert sc.torques is None
+    assert sc.controller.timing == S3.controller.timing
+    assert sc.controller.prestress == S3.controller.prestress
+    assert [dict(s) for s in sc.controller.path] == [dict(s) for s in S3.controller.path]
