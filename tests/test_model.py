@@ -372,3 +372,18 @@ def test_warm_build_is_bit_identical_to_cold_build(tmp_path, monkeypatch):
     assert any(p.name.startswith("arm-") for p in (tmp_path / "cache").iterdir())
     assert _values(first, xs) == cold["values"]
     assert _values(warm, xs) == cold["values"]
+
+
+def test_damaged_cache_entry_is_rebuilt(tmp_path, monkeypatch):
+    """A truncated cache file is not fatal: the arm is derived again, same numbers."""
+    from closedchain.model.robot import arm_function
+
+    monkeypatch.setenv("CLOSEDCHAIN_CACHE", str(tmp_path))
+    fun, _ = arm_function()
+    (entry,) = tmp_path.glob("arm-*.txt")
+    entry.write_text(entry.read_text()[:100])
+    fun2, hit = arm_function()
+    assert hit is False
+    args = [np.array([0.3, 1.1]), np.array([0.5, -0.2]), np.linspace(0.1, 0.9, 9)]
+    for a, b in zip(fun.call(args), fun2.call(args), strict=True):
+        np.testing.assert_array_equal(np.array(a), np.array(b))

@@ -572,3 +572,20 @@ def test_torques_of_the_wrong_length_are_refused():
 def test_error_classes_are_closedchain_errors():
     for cls in (ScenarioError, KinematicsError, SimulationError):
         assert issubclass(cls, ClosedChainError)
+
+
+def test_vm_fallback_matches_compiled_code(monkeypatch):
+    """Without a C compiler the same CasADi functions run in CasADi's VM: a second
+    evaluation path of the same expressions.  S2 over 0.3 s must agree to integration
+    round-off (1e-9 rad: the two paths differ only in floating-point evaluation order)."""
+    from dataclasses import replace as dc_replace
+
+    from closedchain.simulation.scenario import S2
+
+    sc = dc_replace(S2, duration=0.3)
+    native = simulate(sc)
+    monkeypatch.setenv("CLOSEDCHAIN_NO_COMPILE", "1")
+    vm = simulate(sc)
+    assert vm.stats["n_rhs_evaluations"] > 0
+    np.testing.assert_allclose(vm.q, native.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(vm.F, native.F, rtol=0, atol=1e-7)

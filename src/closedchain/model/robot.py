@@ -51,7 +51,15 @@ def arm_function() -> tuple[ca.Function, bool]:
     """The arm's equations (eq. 8) as a CasADi function, and whether the cache had it."""
     key = cache.source_fingerprint("closedchain.model.arm", "closedchain.descriptor.compile")
     text, hit = cache.cached_text("arm", key, _build_arm_function_text)
-    return ca.Function.deserialize(text), hit
+    try:
+        return ca.Function.deserialize(text), hit
+    except RuntimeError:  # a damaged cache entry: derive again and overwrite it
+        text = _build_arm_function_text()
+        try:
+            cache.write_atomic(cache.cache_dir() / f"arm-{key}.txt", text)
+        except OSError:
+            pass
+        return ca.Function.deserialize(text), False
 
 
 def state_names(n_arms: int) -> tuple[str, ...]:
