@@ -108,6 +108,13 @@ def latex_matrix(tex: str) -> sp.Matrix:
     """Read sympy's ``\\left[\\begin{matrix}...\\end{matrix}\\right]`` back into sympy."""
     body = tex.strip()
     body = body.removeprefix(r"\left[\begin{matrix}").removesuffix(r"\end{matrix}\right]")
+    # the paper's notation (robot.md / paper eq. 1-8) back to the arm's symbol names
+    for tex_name, name in ((r"\Theta_{i1}", "Th1"), (r"\Theta_{i2}", "Th2"),
+                           (r"\dot q_{i1}", "dq1"), (r"\dot q_{i2}", "dq2"),
+                           ("q_{i1}", "q1"), ("q_{i2}", "q2"), ("l_{i1}", "l1"),
+                           ("l_{i2}", "l2"), ("m_{i1}", "m1"), ("m_{i2}", "m2"),
+                           ("m_{ie}", "me")):
+        body = body.replace(tex_name, f" {name} ")
     rows = []
     for row in body.split(r"\\"):
         rows.append([
@@ -178,7 +185,8 @@ def test_model_latex_contains_the_mass_matrix_and_C(capsys):
     C = latex_matrix(line.removeprefix("C_i = "))
     assert C.shape == (2, 1)
     assert all(same_expression(C[i, 0], HAND_C[i]) for i in range(2))
-    assert sum(ln.startswith(("c1 =", "c2 =", "c3 =", "c4 =")) for ln in out.splitlines()) == 4
+    heads = ("c_{1} =", "c_{2} =", "c_{3} =", "c_{4} =")
+    assert sum(ln.startswith(heads) for ln in out.splitlines()) == 4
 
 
 def test_model_text_contains_the_mass_matrix(capsys):

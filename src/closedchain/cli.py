@@ -81,13 +81,17 @@ def cmd_model(args: argparse.Namespace) -> int:
         }
         print(json.dumps(out, indent=2))
     elif args.format == "latex":
-        print("% one arm (paper eq. 8): M_i ddq_i + C_i = G_iF F_i + G_itau tau_i")
+        arm_names = _latex_names(arm.M.free_symbols | arm.C.free_symbols | arm.tip.free_symbols)
+        con_names = _latex_names(cons.free_symbols)
+        heads = {"M_i": "M_i", "C_i": "C_i", "G_iF": "G_{iF}", "G_itau": "G_{i\\tau}",
+                 "r_ie": "r_{ie}"}
+        print("% one arm (paper eq. 8): M_i \\ddot q_i + C_i = G_{iF} F_i + G_{i\\tau} \\tau_i")
         for k, v in pieces.items():
-            print(f"{k} = {sp.latex(v)}")
+            print(f"{heads[k]} = {sp.latex(v, symbol_names=arm_names)}")
         print(f"% dimensions: {dims}")
         print("% constraints (paper eq. 10): 0 = c(q)")
         for name, e in zip(names["constraints"], cons, strict=True):
-            print(f"{name} = {sp.latex(e)}")
+            print(f"c_{{{name[1:]}}} = {sp.latex(e, symbol_names=con_names)}")
     else:
         print(f"closedchain {__version__}: {params.n_arms}-arm planar parallel robot")
         print("one arm (paper eq. 8): M_i(q_i) q_i'' + C_i = G_iF(q_i) F_i + G_itau(q_i) tau_i")
@@ -100,6 +104,26 @@ def cmd_model(args: argparse.Namespace) -> int:
         for name, e in zip(names["constraints"], cons, strict=True):
             print(f"  {name} = {e}")
     return 0
+
+
+_LATEX_ARM = {"Th1": r"\Theta_{i1}", "Th2": r"\Theta_{i2}", "l1": "l_{i1}", "l2": "l_{i2}",
+              "m1": "m_{i1}", "m2": "m_{i2}", "me": "m_{ie}", "r0x": "r_{i0x}",
+              "r0y": "r_{i0y}", "q1": "q_{i1}", "q2": "q_{i2}", "dq1": r"\dot q_{i1}",
+              "dq2": r"\dot q_{i2}"}
+
+
+def _latex_names(symbols) -> dict:
+    """Paper notation for the arm's symbols (``l1`` -> ``l_{i1}``, ``l1_3`` -> ``l_{31}``)."""
+    out = {}
+    for sym in symbols:
+        name = str(sym)
+        base, _, arm = name.partition("_")
+        if base in _LATEX_ARM:
+            tex = _LATEX_ARM[base]
+            out[sym] = tex.replace("i", arm, 1) if arm else tex
+        elif base.startswith("q") and len(base) == 3:
+            out[sym] = f"q_{{{base[1:]}}}"
+    return out
 
 
 def _params_dict(params) -> dict:
