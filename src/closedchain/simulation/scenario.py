@@ -42,7 +42,7 @@ from __future__ import annotations
 import difflib
 import math
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any
@@ -348,6 +348,3 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
         }
     return out
 
-
-def _seq(x: Sequence[float] | None) -> list[float] | None:
-    return list(x) if x is not None else None

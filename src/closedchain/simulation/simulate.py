@@ -445,8 +445,7 @@ def simulate(
         "relative_degrees": list(cl.controller.relative_degrees) if cl.controller else None,
         "breakpoints": breaks,
     }
-    c0 = cl.outputs(x0, drive(0.0, y3_at(0.0)))
-    consistent = _is_consistent(cl, x0)
+    consistent, c0 = _start_residual(cl, x0)
     result = SimulationResult.from_outputs(
         params=params,
         scenario=sc,
@@ -469,8 +468,7 @@ def simulate(
         torque_free=(cl.controller is None and not np.any(u_const)),
         meta={"version": __version__, "parameters": parameters_to_dict(params),
               "scenario": scenario_to_dict(sc), "start_tcp_target": list(map(float, p_s)),
-              "initial_residual": float(np.max(np.abs(c0[cl.n_out["u"] + cl.n_out["F"]:][
-                  : cl.n_out["c"]])))},
+              "initial_residual": c0},
         error=str(failure) if failure else None,
     )
     if failure is not None:
@@ -479,13 +477,13 @@ def simulate(
     return result
 
 
-def _is_consistent(cl: ClosedLoop, x0: np.ndarray) -> bool:
+def _start_residual(cl: ClosedLoop, x0: np.ndarray) -> tuple[bool, float]:
+    """Whether the start is consistent (|c|, |c'| below CONSISTENT_TOL) and max |c(x0)|."""
     s = cl.feedback.system
     n = cl.model.n_coordinates
     f = ca.Function("cons", [s.x, s.p], [s.c, ca.mtimes(ca.jacobian(s.c, s.x[:n]), s.x[n:])])
-    c, cd = f(x0, s.p_value)
-    return bool(np.max(np.abs(np.array(c))) < CONSISTENT_TOL
-                and np.max(np.abs(np.array(cd))) < CONSISTENT_TOL)
+    c, cd = (np.abs(np.array(v)).max() for v in f(x0, s.p_value))
+    return bool(c < CONSISTENT_TOL and cd < CONSISTENT_TOL), float(c)
 
 
 def _singularity_message(cl: ClosedLoop, x: np.ndarray, t: float, w: np.ndarray) -> str:
