@@ -387,3 +387,27 @@ def test_damaged_cache_entry_is_rebuilt(tmp_path, monkeypatch):
     args = [np.array([0.3, 1.1]), np.array([0.5, -0.2]), np.linspace(0.1, 0.9, 9)]
     for a, b in zip(fun.call(args), fun2.call(args), strict=True):
         np.testing.assert_array_equal(np.array(a), np.array(b))
+
+
+@pytest.mark.parametrize("n_arms", [2, 3])
+def test_symbolic_assembly_equals_numeric(n_arms):
+    """The sympy assembly (eq. 9) and the compiled one agree at a random state: two
+    construction paths (sympy block matrices vs. CasADi graphs) of the same model."""
+    import sympy as sp
+
+    from closedchain.model.robot import build_robot
+
+    model = build_robot(default_parameters(n_arms))
+    sym = model.symbolic()
+    rng = np.random.default_rng(5)
+    x = rng.standard_normal(4 * n_arms)
+    subs = dict(sym["params"])
+    subs.update(dict(zip(list(sym["q"]) + list(sym["dq"]), x, strict=True)))
+    for key in ("M", "C", "G_F", "G_tau"):
+        value = np.array(sym[key].subs(subs).evalf(), dtype=float)
+        np.testing.assert_allclose(value.reshape(model.evaluate(key, x).shape),
+                                   model.evaluate(key, x), rtol=1e-13, atol=1e-14)
+    c = np.array(sym["constraints"].subs(subs).evalf(), dtype=float).ravel()
+    np.testing.assert_allclose(c, model.evaluate("c", x), rtol=1e-13, atol=1e-14)
+    assert sym["M"].shape == (2 * n_arms, 2 * n_arms)
+    assert sp.Matrix(sym["G_F"]).shape == (2 * n_arms, 2 * (n_arms - 1))

@@ -126,21 +126,55 @@ class RobotModel:
         return out.ravel() if out.shape[1] == 1 else out
 
     def symbolic(self) -> dict[str, Any]:
-        """One arm's equations (eq. 8) and the constraint equations (eq. 10) in sympy."""
+        """The model in sympy: one arm (eq. 8), the assembly (eq. 9) and eq. (10).
+
+        Keys: ``arm`` (:class:`~closedchain.model.arm.ArmEquations`), ``q``,
+        ``dq``, ``F``, ``tau`` (symbol vectors), ``M`` (block diagonal), ``C``,
+        ``G_F`` (with ``F_n = -(F_1 + ... + F_(n-1))``), ``G_tau``, ``constraints``
+        and ``params`` (``{symbol: value}`` of every arm's parameters, arm ``i``'s
+        symbols suffixed ``_i``).  For display and for users' own derivations;
+        the numerics never go through sympy.
+        """
         import sympy as sp
 
         from closedchain.model.arm import derive_arm
 
         eq = derive_arm()
         n = self.n_arms
-        tips = []
+        values = self.params.vector().reshape(n, N_ARM_PARAMS)
+        q, dq, blocks, cs, gfs, gts, tips, pvals = [], [], [], [], [], [], [], {}
         for i in range(1, n + 1):
             sub = {s: sp.Symbol(f"{s}_{i}", real=True) for s in eq.params}
-            sub.update({eq.q[0]: sp.Symbol(f"q{i}1", real=True),
-                        eq.q[1]: sp.Symbol(f"q{i}2", real=True)})
+            pvals.update({sub[s]: float(v) for s, v in zip(eq.params, values[i - 1],
+                                                              strict=True)})
+            qi = [sp.Symbol(f"q{i}{j}", real=True) for j in (1, 2)]
+            dqi = [sp.Symbol(f"dq{i}{j}", real=True) for j in (1, 2)]
+            sub.update(dict(zip(eq.q, qi, strict=True)))
+            sub.update(dict(zip(eq.dq, dqi, strict=True)))
+            q += qi
+            dq += dqi
+            blocks.append(eq.M.subs(sub))
+            cs.append(eq.C.subs(sub))
+            gfs.append(eq.G_F.subs(sub))
+            gts.append(eq.G_tau.subs(sub))
             tips.append(eq.tip.subs(sub))
-        constraints = sp.Matrix.vstack(*[tips[i] - tips[-1] for i in range(n - 1)])
-        return {"arm": eq, "constraints": constraints}
+        g_f = sp.zeros(2 * n, 2 * (n - 1))
+        for i in range(n - 1):  # Newton's third law: F_n = -sum F_i
+            g_f[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = gfs[i]
+            g_f[2 * n - 2 :, 2 * i : 2 * i + 2] = -gfs[n - 1]
+        return {
+            "arm": eq,
+            "q": sp.Matrix(q),
+            "dq": sp.Matrix(dq),
+            "F": sp.Matrix([sp.Symbol(nm, real=True) for nm in force_names(n)]),
+            "tau": sp.Matrix([sp.Symbol(nm, real=True) for nm in torque_names(n)]),
+            "M": sp.diag(*blocks),
+            "C": sp.Matrix.vstack(*cs),
+            "G_F": g_f,
+            "G_tau": sp.diag(*gts),
+            "constraints": sp.Matrix.vstack(*[tips[i] - tips[-1] for i in range(n - 1)]),
+            "params": pvals,
+        }
 
 
 def build_robot(params: RobotParameters) -> RobotModel:
