@@ -292,6 +292,10 @@ def simulate(
             f"{len(sc.torques)} entries for a {n}-arm robot"
         )
     x0, p_s = start_state(params, sc)
+    notes: list[str] = []
+    if (sc.source is None and sc.start.angle_offsets_deg is not None
+            and len(sc.start.angle_offsets_deg) != 2 * n):
+        notes.append(f"built-in angle offsets cycled to the {2 * n} joint angles")
     reference = None
     steps: list[tuple[float, float]] = []
     if ctrl is not None:
@@ -302,6 +306,7 @@ def simulate(
         steps = list(ctrl.prestress) if prestress else []
         if steps and n == 2:
             steps = []  # the five-bar has no redundant drive to prestress
+            notes.append("prestress steps ignored: a 2-arm robot has no redundant drive")
     if closed_loop is None:
         outs = None
         if ctrl is not None:
@@ -444,6 +449,7 @@ def simulate(
         "tracking_poles": [list(pl) for pl in cl.controller.poles] if cl.controller else None,
         "relative_degrees": list(cl.controller.relative_degrees) if cl.controller else None,
         "breakpoints": breaks,
+        "notes": notes,
     }
     consistent, c0 = _start_residual(cl, x0)
     result = SimulationResult.from_outputs(
