@@ -191,3 +191,63 @@ def test_analyze_json_reports_irregular(monkeypatch, capsys):
     assert report["regular"] is False
     assert report["error"]["step"] == 2 and report["error"]["rank"] == 3
     assert "rank M_B^2" in cap.err and "Traceback" not in cap.err
+
+
+def test_unusable_cache_folder_falls_back(tmp_path, monkeypatch, capsys):
+    """A cache path that is a file (or a read-only home) disables the cache, no error."""
+    import closedchain.cache as cache
+
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("x")
+    monkeypatch.setenv("CLOSEDCHAIN_CACHE", str(blocker))
+    monkeypatch.setattr(cache, "_unusable", False)
+    assert main(["analyze", "--format", "json"]) == 0
+    assert json.loads(capsys.readouterr().out)["manifold_dim"] == 4
+    monkeypatch.setattr(cache, "_unusable", False)
+
+
+def test_too_many_samples_refused(tmp_path, capsys):
+    assert main(["simulate", "free", "--dt", "1e-9", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "--dt" in err and "samples" in err
+
+
+def test_duplicate_prestress_time_refused(tmp_path, capsys):
+    f = tmp_path / "dup.toml"
+    f.write_text("[scenario]\nduration = 1.0\n[controller]\n[[controller.path]]\nline = 0.01\n"
+                 "[[controller.prestress]]\nt = 0.5\nvalue = -10\n"
+                 "[[controller.prestress]]\nt = 0.5\nvalue = 5\n")
+    assert main(["simulate", str(f), "--out", str(tmp_path / "o")]) == 2
+    assert "controller.prestress[2].t" in capsys.readouterr().err
+
+
+def test_rhs_evaluation_cap_stops_with_partial_result():
+    from closedchain.errors import SimulationError
+    from closedchain.simulation.simulate import simulate
+
+    # S3 needs 4422 evaluations; 2000 get it past its first segments (0 - 0.5 - 1.52 s)
+    with pytest.raises(SimulationError, match="after 2000 right-hand-side evaluations") as exc:
+        simulate("paper", max_rhs_evaluations=2000)
+    part = exc.value.partial
+    assert part is not None and 0 < part.t.size and part.t[-1] < 4.0
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [(lambda d: d["robot"]["arms"][1].update(base=[0.0, 0.0], ), "identical"),
+     (lambda d: d["robot"].update(tcp_mass=1e308), "robot.tcp_mass: must not exceed")],
+)
+def test_degenerate_robots_refused(tmp_path, capsys, edit, needle):
+    import tomllib
+
+    from closedchain.params import dumps_parameters
+
+    data = tomllib.loads(dumps_parameters(default_parameters()))
+    edit(data)
+    import tomli_w
+
+    f = tmp_path / "robot.toml"
+    f.write_text(tomli_w.dumps(data))
+    assert main(["analyze", "--params", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and str(f) in err and "Traceback" not in err

@@ -542,13 +542,12 @@ def test_near_singular_start_stops_the_run_with_time_and_condition(params3):
     [(4, [[1, 1, 1, 1], [2, 2, 2, 2]]),  # linearly dependent extra outputs
      (3, [[0, 0, 0]])],  # a zero prestress row
 )
-def test_singular_decoupling_matrix_stops_the_run_at_the_start(n_arms, rows):
-    # D has two dependent rows everywhere: the run must stop at t = 0, not integrate
+def test_singular_extra_outputs_are_refused_before_the_run(n_arms, rows):
+    # D has dependent rows at every state: refused up front, naming the key
     spec = {"scenario": {"duration": 0.05},
             "controller": {"path": [{"line": 0.01}], "extra_outputs": rows}}
-    with pytest.raises(SimulationError, match=r"t = 0 s.*decoupling matrix") as err:
-        simulate(scenario_from_dict(spec), default_parameters(n_arms))
-    assert err.value.t == 0.0
+    with pytest.raises(ScenarioError, match=r"controller.extra_outputs.*dependent"):
+        simulate(scenario_from_dict(spec, source="x.toml"), default_parameters(n_arms))
 
 
 @pytest.mark.parametrize(
@@ -565,8 +564,16 @@ def test_bad_solver_settings_are_refused(kwargs, pattern):
 
 
 def test_torques_of_the_wrong_length_are_refused():
-    with pytest.raises(ScenarioError, match=r"input.torques has 2 entries for a 3-arm robot"):
-        simulate(dataclasses.replace(S2, torques=(0.1, 0.2)))
+    sc = dataclasses.replace(S2, torques=(0.1, 0.2), source="my.toml")
+    with pytest.raises(ScenarioError, match=r"my.toml: input.torques has 2 entries for a 3-arm"):
+        simulate(sc)
+
+
+def test_builtin_torques_are_cycled_to_the_arm_count():
+    """S2's three torques on a 4-arm robot: (0.2, -0.1, 0.05, 0.2), said in the notes."""
+    res = simulate(dataclasses.replace(S2, duration=0.01), default_parameters(4))
+    np.testing.assert_array_equal(res.tau[0], [0.2, -0.1, 0.05, 0.2])
+    assert any("cycled" in note for note in res.settings["notes"])
 
 
 def test_error_classes_are_closedchain_errors():

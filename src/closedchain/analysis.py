@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from closedchain.cda.algorithm import ConstraintDynamicsResult, constraint_dynamics
+from closedchain.errors import RankConditionError
 from closedchain.feedback.coupling import CouplingFeedback, coupling_feedback
 from closedchain.model.kinematics import inverse_kinematics
 from closedchain.model.robot import RobotModel, build_robot
@@ -38,8 +39,16 @@ def analyze_robot(
     model = model or build_robot(params)
     n = model.n_coordinates
     spread = np.r_[np.full(n, ANGLE_SPREAD), np.full(n, RATE_SPREAD)]
-    cda = constraint_dynamics(
-        model.system, nominal_state(params), n_points=n_points, spread=spread, seed=seed
-    )
-    fb = coupling_feedback(cda, params.controller.coupling_poles)
+    try:
+        cda = constraint_dynamics(
+            model.system, nominal_state(params), n_points=n_points, spread=spread, seed=seed
+        )
+        fb = coupling_feedback(cda, params.controller.coupling_poles)
+    except RankConditionError as exc:  # say which robot: the file the parameters came from
+        where = params.source or f"the default {params.n_arms}-arm robot"
+        raise RankConditionError(
+            f"{where}: {exc} (checked at states around the home position)",
+            step=exc.step, what=exc.what, rank=exc.rank, expected=exc.expected,
+            point=exc.point,
+        ) from None
     return model, cda, fb

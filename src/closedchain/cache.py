@@ -19,17 +19,41 @@ import closedchain
 _CACHE_FORMAT = "1"
 
 
-def cache_dir() -> Path:
-    """The cache folder (created on demand); ``CLOSEDCHAIN_CACHE`` overrides it."""
+def cache_dir() -> Path | None:
+    """The cache folder (created on demand), or None where it cannot be used.
+
+    ``CLOSEDCHAIN_CACHE`` overrides the default ``~/.cache/closedchain``.  A
+    folder that cannot be created or written (a read-only home, a path that is
+    a file) disables the cache for this process instead of failing: everything
+    is then derived and compiled afresh, in a temporary folder.
+    """
+    global _unusable
+    if _unusable:
+        return None
     root = os.environ.get("CLOSEDCHAIN_CACHE")
     path = Path(root) if root else Path.home() / ".cache" / "closedchain"
-    path.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise PermissionError(f"cannot write {path}")
+    except OSError:
+        _unusable = True
+        return None
     return path
+
+
+_unusable = False
 
 
 def cache_enabled() -> bool:
     """False when ``CLOSEDCHAIN_NO_CACHE`` is set (a cold build every time)."""
     return not os.environ.get("CLOSEDCHAIN_NO_CACHE")
+
+
+def work_dir() -> Path:
+    """Where compiled code goes: the cache if usable, else a temporary folder."""
+    root = cache_dir() if cache_enabled() else None
+    return root if root is not None else Path(tempfile.mkdtemp(prefix="closedchain-"))
 
 
 def source_fingerprint(*modules: str) -> str:
@@ -71,17 +95,26 @@ def write_atomic(path: Path, data: bytes | str) -> None:
 
 def cached_text(name: str, key: str, build: Callable[[], str]) -> tuple[str, bool]:
     """Return ``(text, hit)`` for the cache entry ``name-key``, building it on a miss."""
-    if not cache_enabled():
+    root = cache_dir() if cache_enabled() else None
+    if root is None:
         return build(), False
-    path = cache_dir() / f"{name}-{key}.txt"
+    path = root / f"{name}-{key}.txt"
     if path.exists():
         try:
             return path.read_text(), True
         except OSError:
             pass
     text = build()
-    try:
-        write_atomic(path, text)
-    except OSError:
-        pass  # a read-only cache is not an error: we just rebuild next time
+    store_text(name, key, text)
     return text, False
+
+
+def store_text(name: str, key: str, text: str) -> None:
+    """Write a cache entry; a cache that cannot be written is not an error."""
+    root = cache_dir() if cache_enabled() else None
+    if root is None:
+        return
+    try:
+        write_atomic(root / f"{name}-{key}.txt", text)
+    except OSError:
+        pass

@@ -207,6 +207,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def np_linalg_error() -> type[Exception]:
+    import numpy as np
+
+    return np.linalg.LinAlgError
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
@@ -218,6 +224,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ClosedChainError as exc:
         msg = str(exc).rstrip()
         print(f"closedchain: error: {msg}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except (ArithmeticError, np_linalg_error()) as exc:  # overflow, singular matrices
+        print(f"closedchain: error: numerical failure ({type(exc).__name__}: {exc}); are "
+              "the parameters in SI units and of a sensible size?", file=sys.stderr)
         return EXIT_USER_ERROR
     except BrokenPipeError:  # before OSError: `closedchain model | head` is not an error
         return 0

@@ -245,6 +245,19 @@ def _controller_fields(
     return None if len(problems) > n_before else out
 
 
+#: largest magnitude of any parameter value (SI units): far beyond any mechanism,
+#: far below where squares and products of the values overflow
+_MAX_MAGNITUDE = 1e12
+
+
+def _tcp_mass(value: Any, problems: list[str]) -> float | None:
+    tcp_mass = _scalar(value, "robot.tcp_mass", "nonnegative", problems)
+    if tcp_mass is not None and tcp_mass > _MAX_MAGNITUDE:
+        problems.append(f"robot.tcp_mass: must not exceed {_MAX_MAGNITUDE:g} kg, got {tcp_mass!r}")
+        return None
+    return tcp_mass
+
+
 def _robot_problems(
     arms: tuple[ArmParameters, ...] | None,
     n_arms: int,
@@ -261,6 +274,22 @@ def _robot_problems(
         return
     if arms is None or (home_given and home is None):
         return  # the arms or the home position already have problems of their own
+    for i in range(n_arms):
+        for j in range(i + 1, n_arms):
+            a, b = arms[i], arms[j]
+            if a.base == b.base and a.lengths == b.lengths and a.elbow == b.elbow:
+                problems.append(
+                    f"robot.arms[{j + 1}]: identical in base, lengths and elbow to "
+                    f"robot.arms[{i + 1}]: the two arms always coincide, so their closure "
+                    "constraints are dependent (move a base or change a length)"
+                )
+    # every value in SI units of a desk-sized robot: the numerics assume |x| << 1e150
+    for i, arm in enumerate(arms):
+        for key in ("base", "lengths", "masses", "inertias"):
+            values = getattr(arm, key)
+            if values is not None and any(abs(v) > _MAX_MAGNITUDE for v in values):
+                problems.append(f"robot.arms[{i + 1}].{key}: values must not exceed "
+                                f"{_MAX_MAGNITUDE:g} in magnitude (SI units), got {values}")
     point = home if home is not None else _centroid(arms)
     what = (
         f"the home position ({point[0]!r}, {point[1]!r})"
@@ -422,7 +451,7 @@ class RobotParameters:
                 f"robot.arms: must be a tuple of ArmParameters, got {_describe(self.arms)}"
             )
             arms, n_arms = None, 0
-        tcp_mass = _scalar(self.tcp_mass, "robot.tcp_mass", "nonnegative", problems)
+        tcp_mass = _tcp_mass(self.tcp_mass, problems)
         home = None
         if self.home is not None:
             home = _pair(self.home, "robot.home", "real", "[x, y]", problems)
@@ -583,7 +612,7 @@ def _robot_from_dict(robot: Any, problems: list[str]) -> dict[str, Any] | None:
     _unknown_keys(robot, _ROBOT_KEYS, "robot", problems)
     tcp_mass: float | None = _DEFAULT_TCP_MASS
     if "tcp_mass" in robot:
-        tcp_mass = _scalar(robot["tcp_mass"], "robot.tcp_mass", "nonnegative", problems)
+        tcp_mass = _tcp_mass(robot["tcp_mass"], problems)
     home = None
     if "home" in robot:
         home = _pair(robot["home"], "robot.home", "real", "[x, y]", problems)

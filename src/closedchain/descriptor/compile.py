@@ -25,7 +25,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from closedchain.cache import cache_dir, cache_enabled
+from closedchain.cache import work_dir
 
 _CASADI_FUNCS: dict[str, Any] = {
     "sin": ca.sin,
@@ -199,7 +199,7 @@ def compile_function(
         return VMFunction(fun)
     flags = ["-O2", "-shared", "-fPIC", "-fno-math-errno"]
     key = hashlib.sha256((fun.serialize() + " ".join(flags)).encode()).hexdigest()[:24]
-    root = cache_dir() if cache_enabled() else Path(tempfile.mkdtemp(prefix="closedchain-"))
+    root = work_dir()
     library = root / f"{fun.name()}-{key}.so"
     if not library.exists():
         with tempfile.TemporaryDirectory(dir=root) as tmp:

@@ -47,8 +47,9 @@ def expand_poles(poles: Sequence[float], order: int, what: str = "coupling") -> 
     if len(set(poles)) == 1:
         return (poles[0],) * order
     raise RankConditionError(
-        f"{what} poles {list(poles)} do not fit a chain of order {order}: give one value "
-        f"(repeated) or exactly {order} values"
+        f"controller.{what}_poles = {list(poles)} does not fit a chain of order {order}: "
+        f"give one value (used for all), {order} values (one per level) or one per level of "
+        "every chain, in the parameter or scenario file"
     )
 
 

@@ -55,10 +55,7 @@ def arm_function() -> tuple[ca.Function, bool]:
         return ca.Function.deserialize(text), hit
     except RuntimeError:  # a damaged cache entry: derive again and overwrite it
         text = _build_arm_function_text()
-        try:
-            cache.write_atomic(cache.cache_dir() / f"arm-{key}.txt", text)
-        except OSError:
-            pass
+        cache.store_text("arm", key, text)
         return ca.Function.deserialize(text), False
 
 

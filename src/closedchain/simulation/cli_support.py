@@ -72,7 +72,7 @@ def _run(args: argparse.Namespace, scenario: str):
                         dt=args.dt, progress=progress), out
     except SimulationError as exc:
         if exc.partial is not None:
-            exc.partial.save(out)
+            _save(exc.partial, out)
             raise SimulationError(f"{exc} -- partial results up to t = "
                                   f"{exc.partial.t[-1] if exc.partial.t.size else 0:.6g} s "
                                   f"written to {out}/", t=exc.t) from None
@@ -96,9 +96,17 @@ def _report(result, paths) -> None:
         print(f"  wrote {p}")
 
 
+def _save(result, out: Path) -> list[Path]:
+    try:
+        return list(result.save(out).values())
+    except OSError as exc:
+        raise ScenarioError(f"--out {out}: cannot write the results there "
+                            f"({exc.strerror or exc})") from None
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     result, out = _run(args, args.scenario)
-    paths = list(result.save(out).values())
+    paths = _save(result, out)
     if args.plot:
         paths += list(result.plot(out).values())
     _report(result, paths)
@@ -107,7 +115,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     result, out = _run(args, "paper")
-    paths = list(result.save(out).values())
+    paths = _save(result, out)
     paths += list(result.plot(out).values())
     if not args.no_animation:
         from closedchain.animation import animate

@@ -286,6 +286,9 @@ def scenario_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Sc
             t = col.number(item["t"], f"{where}.t", nonneg=True)
             v = col.number(item["value"], f"{where}.value")
             if t is not None and v is not None:
+                if any(t == t_prev for t_prev, _ in steps):
+                    col.add(f"{where}.t: a second prestress step at t = {t:g} s (each time "
+                            "at most once)")
                 steps.append((t, v))
         poles = {}
         for key in ("tracking_poles", "coupling_poles"):

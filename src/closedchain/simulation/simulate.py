@@ -27,7 +27,7 @@ from scipy.integrate import solve_ivp
 from closedchain import __version__
 from closedchain.analysis import analyze_robot
 from closedchain.descriptor.compile import compile_function
-from closedchain.errors import ScenarioError, SimulationError
+from closedchain.errors import KinematicsError, ScenarioError, SimulationError
 from closedchain.feedback.coupling import CouplingFeedback
 from closedchain.feedback.linearization import (
     IOLinearization,
@@ -52,6 +52,11 @@ DEFAULT_DT = 1e-3
 #: the run stops when |det D| / prod ||D_i|| of the decoupling matrix, or of
 #: M_B1 (the coupling matrix J M^-1 J^T), falls below this (near-singular).
 HEALTH_MIN = 1e-6
+#: most output samples a run may write (10 million rows is about 3 GB of CSV)
+MAX_SAMPLES = 10_000_000
+#: most right-hand-side evaluations a run may use before it stops (stiff or
+#: diverging dynamics; about a minute of integration at 10 us each)
+MAX_RHS_EVALUATIONS = 5_000_000
 #: a start is consistent when |c| and |c'| are below this (m, m/s)
 CONSISTENT_TOL = 1e-10
 
@@ -144,7 +149,8 @@ def build_closed_loop(
     )
 
 
-def robot_outputs(params: RobotParameters, extra: Any = None) -> list[Output]:
+def robot_outputs(params: RobotParameters, extra: Any = None, *,
+                  where: str = "scenario") -> list[Output]:
     """Outputs of the TCP controller: arm 1's tip (eq. 27) and ``n - 2`` prestress outputs.
 
     Three arms: ``y3 = tau1 + tau2 + tau3`` (eq. 28).  Two arms: the square case
@@ -159,15 +165,21 @@ def robot_outputs(params: RobotParameters, extra: Any = None) -> list[Output]:
             extra = []
         else:
             raise ScenarioError(
-                f"the TCP controller of a {n}-arm robot needs {n - 2} extra outputs of "
-                "relative degree 0 (weights on the torques): give controller.extra_outputs "
-                f"with {n - 2} rows of {n} weights in the scenario file"
+                f"{where}: the TCP controller of a {n}-arm robot needs {n - 2} extra outputs "
+                "of relative degree 0 (weights on the torques; the first carries the "
+                "prestress): write a scenario file with controller.extra_outputs, "
+                f"{n - 2} rows of {n} weights (see the README's scenario layout)"
             )
     extra = [tuple(float(v) for v in row) for row in extra]
     if len(extra) != n - 2 or any(len(r) != n for r in extra):
         raise ScenarioError(
-            f"controller.extra_outputs: a {n}-arm robot needs {n - 2} rows of {n} weights, "
-            f"got {len(extra)} rows"
+            f"{where}: controller.extra_outputs: a {n}-arm robot needs {n - 2} rows of "
+            f"{n} weights, got {len(extra)} rows of {sorted({len(r) for r in extra})} weights"
+        )
+    if extra and np.linalg.matrix_rank(np.array(extra), tol=1e-12) < len(extra):
+        raise ScenarioError(
+            f"{where}: controller.extra_outputs: the weight rows are zero or linearly "
+            "dependent, so the decoupling matrix is singular everywhere"
         )
     names = ["y3"] + [f"y{k}" for k in range(4, n + 1)]
     outs += [Output(names[i], feedthrough=row) for i, row in enumerate(extra)]
@@ -215,6 +227,12 @@ def start_state(params: RobotParameters, scenario: Scenario) -> tuple[np.ndarray
     return np.r_[q, dq], p_s
 
 
+class _TooMany(RuntimeError):
+    def __init__(self, t: float) -> None:
+        super().__init__(t)
+        self.t = t
+
+
 class _NonFinite(ArithmeticError):
     def __init__(self, t: float) -> None:
         super().__init__(t)
@@ -253,6 +271,7 @@ def simulate(
     prestress: bool = True,
     progress: bool = False,
     closed_loop: ClosedLoop | None = None,
+    max_rhs_evaluations: int | None = None,
 ) -> SimulationResult:
     """Simulate a scenario on the attractive manifold (paper eq. 25, §3.5, §4).
 
@@ -272,6 +291,9 @@ def simulate(
         Show a progress bar (after one second) on the terminal.
     closed_loop : ClosedLoop, optional
         A closed loop built before (skips the build; ``build_time_s`` is then 0).
+    max_rhs_evaluations : int, optional
+        Stop (SimulationError, partial result kept) after this many right-hand-side
+        evaluations; default :data:`MAX_RHS_EVALUATIONS`.
 
     Raises
     ------
@@ -286,13 +308,22 @@ def simulate(
     _check_settings(method, rtol, atol, dt, sc)
     n = params.n_arms
     ctrl = sc.controller
-    if sc.torques is not None and len(sc.torques) != n:
+    src = sc.source or f"built-in scenario '{sc.name}'"
+    notes: list[str] = []
+    torques = sc.torques
+    if torques is not None and len(torques) != n:
+        if sc.source is not None:
+            raise ScenarioError(f"{src}: input.torques has {len(torques)} entries for a "
+                                f"{n}-arm robot")
+        torques = tuple(np.resize(np.asarray(torques, float), n))
+        notes.append(f"built-in torques cycled to {n} arms: {list(torques)}")
+    n_samples = int(math.floor(sc.duration / dt + 1e-9)) + 1
+    if n_samples > MAX_SAMPLES:
         raise ScenarioError(
-            f"{sc.source or 'scenario ' + repr(sc.name)}: input.torques has "
-            f"{len(sc.torques)} entries for a {n}-arm robot"
+            f"{src}: duration {sc.duration:g} s at --dt {dt:g} s gives {n_samples:.3g} output "
+            f"samples, more than {MAX_SAMPLES:.0e}: increase --dt or shorten the duration"
         )
     x0, p_s = start_state(params, sc)
-    notes: list[str] = []
     if (sc.source is None and sc.start.angle_offsets_deg is not None
             and len(sc.start.angle_offsets_deg) != 2 * n):
         notes.append(f"built-in angle offsets cycled to the {2 * n} joint angles")
@@ -302,7 +333,17 @@ def simulate(
         path = Path.from_spec(tuple(p_s), list(ctrl.path), where=f"{sc.source or sc.name}")
         law = QuinticTimeLaw(ctrl.timing[0], ctrl.timing[1], path.length)
         reference = Reference(path, law)
-        reference.check_workspace(params.arms)
+        try:
+            reference.check_workspace(params.arms)
+        except KinematicsError as exc:  # keep its attributes (arm, segment, s, point)
+            exc.args = (f"{src}: controller.path: {exc}", *exc.args[1:])
+            raise
+        t_end = ctrl.timing[0] + ctrl.timing[1]
+        if t_end > sc.duration:
+            notes.append(f"the time law ends at {t_end:g} s, after the run ({sc.duration:g} s)")
+        late = [t for t, _ in ctrl.prestress if t >= sc.duration]
+        if late:
+            notes.append(f"prestress steps at {late} s lie after the run and do nothing")
         steps = list(ctrl.prestress) if prestress else []
         if steps and n == 2:
             steps = []  # the five-bar has no redundant drive to prestress
@@ -310,7 +351,7 @@ def simulate(
     if closed_loop is None:
         outs = None
         if ctrl is not None:
-            outs = robot_outputs(params, ctrl.extra_outputs)
+            outs = robot_outputs(params, ctrl.extra_outputs, where=src)
         t_b = time.perf_counter()
         closed_loop = build_closed_loop(
             params,
@@ -325,14 +366,13 @@ def simulate(
     cl = closed_loop
     n_extra = (n - 2) if ctrl is not None else 0
 
-    u_const = np.asarray(sc.torques if sc.torques is not None else np.zeros(n), float)
+    u_const = np.asarray(torques if torques is not None else np.zeros(n), float)
     T = sc.duration
     breaks = {0.0, T}
     if reference is not None:
         breaks |= {b for b in reference.breakpoints if 0 < b < T}
     breaks |= {t for t, _ in steps if 0 < t < T}
     breaks = sorted(breaks)
-    n_samples = int(math.floor(T / dt + 1e-9)) + 1
     t_samples = np.arange(n_samples) * dt
     if t_samples[-1] < T - 1e-12:
         t_samples = np.r_[t_samples, T]
@@ -358,6 +398,7 @@ def simulate(
         """The second input of the compiled functions: torques or the reference vector."""
         return u_const if w is None else fill_w(t, y3)
 
+    max_rhs = MAX_RHS_EVALUATIONS if max_rhs_evaluations is None else int(max_rhs_evaluations)
     prog = _Progress(progress, T)
     rhs_f, jac_f, health_f = cl.rhs, cl.jac, cl.health
     n_state = x0.size
@@ -383,6 +424,8 @@ def simulate(
             v = rhs_f(x, drive(t, _y3))
             if not math.isfinite(v.sum()):  # else scipy's step loop may never end
                 raise _NonFinite(t)
+            if counter[0] > max_rhs:
+                raise _TooMany(t)
             return v
 
         def ev(t, x, _y3=y3):  # terminal: a near-singular coupling or decoupling matrix
@@ -408,6 +451,14 @@ def simulate(
                 f"the right-hand side became non-finite at t = {exc.t:.6g} s (a singular "
                 "configuration or a diverging state); results up to t = "
                 f"{ta:.6g} s are kept", t=exc.t)
+            break
+        except _TooMany as exc:
+            wall += time.perf_counter() - tw
+            failure = SimulationError(
+                f"stopped at t = {exc.t:.6g} s after {max_rhs} right-hand-side evaluations "
+                "(very fast or stiff dynamics, e.g. huge torques): try --method Radau, a "
+                f"looser --rtol, or a shorter duration; results up to t = {ta:.6g} s are kept",
+                t=exc.t)
             break
         wall += time.perf_counter() - tw
         stats["nfev"] += sol.nfev
