@@ -41,3 +41,17 @@ def test_readme_scenario_example_is_s3(tmp_path):
     assert sc.controller.timing == S3.controller.timing
     assert sc.controller.prestress == S3.controller.prestress
     assert [dict(s) for s in sc.controller.path] == [dict(s) for s in S3.controller.path]
+
+
+def test_readme_python_example_runs(tmp_path, monkeypatch):
+    """The README's Python example, run as written (in a temporary folder)."""
+    block = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)[0]
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - our own docs
+    result = namespace["result"]
+    assert (tmp_path / "out/s3/trajectory.csv").exists()
+    assert (tmp_path / "out/s3/fig4_coupling_errors.png").exists()
+    assert namespace["cda"].manifold_dim == 4
+    np.testing.assert_allclose(result.tau.sum(axis=1), np.where(result.t >= 2.0, -10.0, 0.0),
+                               atol=1e-9)
