@@ -225,11 +225,15 @@ def test_rhs_evaluation_cap_stops_with_partial_result():
     from closedchain.errors import SimulationError
     from closedchain.simulation.simulate import simulate
 
-    # S3 needs 4422 evaluations; 2000 get it past its first segments (0 - 0.5 - 1.52 s)
-    with pytest.raises(SimulationError, match="after 2000 right-hand-side evaluations") as exc:
-        simulate("paper", max_rhs_evaluations=2000)
+    # S3 needs 4422 evaluations; the first segment (0 - 0.5 s) alone needs more than 200
+    with pytest.raises(SimulationError, match="after 200 right-hand-side evaluations") as exc:
+        simulate("paper", max_rhs_evaluations=200)
     part = exc.value.partial
-    assert part is not None and 0 < part.t.size and part.t[-1] < 4.0
+    assert part is not None and 0 < part.t.size and part.t[-1] < 0.5
+    assert part.t[-1] <= exc.value.t + 1e-12
+    # the samples kept are the true ones: consistent with a full run
+    full = simulate("paper")
+    np.testing.assert_allclose(part.q, full.q[: part.t.size], atol=1e-8)
 
 
 @pytest.mark.parametrize(

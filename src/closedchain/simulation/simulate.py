@@ -227,12 +227,6 @@ def start_state(params: RobotParameters, scenario: Scenario) -> tuple[np.ndarray
     return np.r_[q, dq], p_s
 
 
-class _TooMany(RuntimeError):
-    def __init__(self, t: float) -> None:
-        super().__init__(t)
-        self.t = t
-
-
 class _NonFinite(ArithmeticError):
     def __init__(self, t: float) -> None:
         super().__init__(t)
@@ -403,6 +397,7 @@ def simulate(
     rhs_f, jac_f, health_f = cl.rhs, cl.jac, cl.health
     n_state = x0.size
     counter = [0]
+    capped, cap_mark = [False], [None]
     all_t, all_x = [], []
     stats = {"nfev": 0, "njev": 0, "nlu": 0}
     wall = 0.0
@@ -425,10 +420,14 @@ def simulate(
             if not math.isfinite(v.sum()):  # else scipy's step loop may never end
                 raise _NonFinite(t)
             if counter[0] > max_rhs:
-                raise _TooMany(t)
+                capped[0] = True  # the event below ends the segment at the last step
             return v
 
         def ev(t, x, _y3=y3):  # terminal: a near-singular coupling or decoupling matrix
+            if capped[0]:  # a sign change just before this step's end: stop there
+                if cap_mark[0] is None:
+                    cap_mark[0] = t - 1e-14 * (1.0 + abs(t))
+                return cap_mark[0] - t
             return health_f(x, drive(t, _y3))[0] - HEALTH_MIN
 
         ev.terminal = True
@@ -452,14 +451,6 @@ def simulate(
                 "configuration or a diverging state); results up to t = "
                 f"{ta:.6g} s are kept", t=exc.t)
             break
-        except _TooMany as exc:
-            wall += time.perf_counter() - tw
-            failure = SimulationError(
-                f"stopped at t = {exc.t:.6g} s after {max_rhs} right-hand-side evaluations "
-                "(very fast or stiff dynamics, e.g. huge torques): try --method Radau, a "
-                f"looser --rtol, or a shorter duration; results up to t = {ta:.6g} s are kept",
-                t=exc.t)
-            break
         wall += time.perf_counter() - tw
         stats["nfev"] += sol.nfev
         stats["njev"] += sol.njev
@@ -467,6 +458,13 @@ def simulate(
         keep = min(sol.t.size, t_keep.size)
         all_t.append(sol.t[:keep])
         all_x.append(sol.y[:, :keep].T)
+        if capped[0]:
+            te = float(sol.t_events[0][0]) if sol.t_events[0].size else float(sol.t[-1])
+            failure = SimulationError(
+                f"stopped at t = {te:.6g} s after {max_rhs} right-hand-side evaluations "
+                "(very fast or stiff dynamics, e.g. huge torques): try --method Radau, a "
+                "looser --rtol, or a shorter duration; the results so far are kept", t=te)
+            break
         if sol.status == 1 and sol.t_events[0].size:
             te = float(sol.t_events[0][0])
             xe = sol.y_events[0][0]
