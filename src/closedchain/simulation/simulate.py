@@ -27,7 +27,7 @@ from scipy.integrate import solve_ivp
 from closedchain import __version__
 from closedchain.analysis import analyze_robot
 from closedchain.descriptor.compile import compile_function
-from closedchain.errors import KinematicsError, ScenarioError, SimulationError
+from closedchain.errors import KinematicsError, ModelError, ScenarioError, SimulationError
 from closedchain.feedback.coupling import CouplingFeedback
 from closedchain.feedback.linearization import (
     IOLinearization,
@@ -121,6 +121,11 @@ def build_closed_loop(
     else:
         poles = tracking_poles or params.controller.tracking_poles
         lin = io_linearization(fb, _bind_tip_outputs(controller_outputs, s), poles)
+        if lin.relative_degrees[:2] != (2, 2) or any(lin.relative_degrees[2:]):
+            raise ModelError(  # the reference vector below is laid out for exactly this
+                f"the TCP controller expects relative degrees (2, 2, 0, ...), found "
+                f"{lin.relative_degrees}"
+            )
         xdot = fb.a_cl + ca.mtimes(fb.B_cl, lin.u)
         ins = [x, lin.w, p, alpha, lin.kappa]
         fixed = {2: s.p_value, 3: fb.alpha_value, 4: lin.kappa_value}
