@@ -259,6 +259,66 @@ class _Progress:
             self.bar.close()
 
 
+@dataclass(frozen=True)
+class _Run:
+    """A scenario made concrete for one robot (start state, reference, input steps)."""
+
+    x0: np.ndarray
+    p_s: np.ndarray
+    reference: Reference | None
+    steps: list[tuple[float, float]]
+    notes: list[str]
+    torques: tuple[float, ...] | None
+    n_samples: int
+
+
+def _prepare_run(params: RobotParameters, sc: Scenario, dt: float, prestress: bool) -> _Run:
+    """Check the scenario against the robot and build what the run needs (no integration)."""
+    n = params.n_arms
+    ctrl = sc.controller
+    src = sc.source or f"built-in scenario '{sc.name}'"
+    notes: list[str] = []
+    torques = sc.torques
+    if torques is not None and len(torques) != n:
+        if sc.source is not None:
+            raise ScenarioError(f"{src}: input.torques has {len(torques)} entries for a "
+                                f"{n}-arm robot")
+        torques = tuple(np.resize(np.asarray(torques, float), n))
+        notes.append(f"built-in torques cycled to {n} arms: {list(torques)}")
+    n_samples = int(math.floor(sc.duration / dt + 1e-9)) + 1
+    if n_samples > MAX_SAMPLES:
+        raise ScenarioError(
+            f"{src}: duration {sc.duration:g} s at --dt {dt:g} s gives {n_samples:.3g} output "
+            f"samples, more than {MAX_SAMPLES:.0e}: increase --dt or shorten the duration"
+        )
+    x0, p_s = start_state(params, sc)
+    if (sc.source is None and sc.start.angle_offsets_deg is not None
+            and len(sc.start.angle_offsets_deg) != 2 * n):
+        notes.append(f"built-in angle offsets cycled to the {2 * n} joint angles")
+    reference = None
+    steps: list[tuple[float, float]] = []
+    if ctrl is not None:
+        path = Path.from_spec(tuple(p_s), list(ctrl.path), where=f"{sc.source or sc.name}")
+        law = QuinticTimeLaw(ctrl.timing[0], ctrl.timing[1], path.length)
+        reference = Reference(path, law)
+        try:
+            reference.check_workspace(params.arms)
+        except KinematicsError as exc:  # keep its attributes (arm, segment, s, point)
+            exc.args = (f"{src}: controller.path: {exc}", *exc.args[1:])
+            raise
+        t_end = ctrl.timing[0] + ctrl.timing[1]
+        if t_end > sc.duration:
+            notes.append(f"the time law ends at {t_end:g} s, after the run ({sc.duration:g} s)")
+        late = [t for t, _ in ctrl.prestress if t >= sc.duration]
+        if late:
+            notes.append(f"prestress steps at {late} s lie after the run and do nothing")
+        steps = list(ctrl.prestress) if prestress else []
+        if steps and n == 2:
+            steps = []  # the five-bar has no redundant drive to prestress
+            notes.append("prestress steps ignored: a 2-arm robot has no redundant drive")
+    return _Run(x0, p_s, reference, steps, notes, torques, n_samples)
+
+
 def simulate(
     scenario: Scenario | str = "paper",
     params: RobotParameters | None = None,
@@ -308,45 +368,9 @@ def simulate(
     n = params.n_arms
     ctrl = sc.controller
     src = sc.source or f"built-in scenario '{sc.name}'"
-    notes: list[str] = []
-    torques = sc.torques
-    if torques is not None and len(torques) != n:
-        if sc.source is not None:
-            raise ScenarioError(f"{src}: input.torques has {len(torques)} entries for a "
-                                f"{n}-arm robot")
-        torques = tuple(np.resize(np.asarray(torques, float), n))
-        notes.append(f"built-in torques cycled to {n} arms: {list(torques)}")
-    n_samples = int(math.floor(sc.duration / dt + 1e-9)) + 1
-    if n_samples > MAX_SAMPLES:
-        raise ScenarioError(
-            f"{src}: duration {sc.duration:g} s at --dt {dt:g} s gives {n_samples:.3g} output "
-            f"samples, more than {MAX_SAMPLES:.0e}: increase --dt or shorten the duration"
-        )
-    x0, p_s = start_state(params, sc)
-    if (sc.source is None and sc.start.angle_offsets_deg is not None
-            and len(sc.start.angle_offsets_deg) != 2 * n):
-        notes.append(f"built-in angle offsets cycled to the {2 * n} joint angles")
-    reference = None
-    steps: list[tuple[float, float]] = []
-    if ctrl is not None:
-        path = Path.from_spec(tuple(p_s), list(ctrl.path), where=f"{sc.source or sc.name}")
-        law = QuinticTimeLaw(ctrl.timing[0], ctrl.timing[1], path.length)
-        reference = Reference(path, law)
-        try:
-            reference.check_workspace(params.arms)
-        except KinematicsError as exc:  # keep its attributes (arm, segment, s, point)
-            exc.args = (f"{src}: controller.path: {exc}", *exc.args[1:])
-            raise
-        t_end = ctrl.timing[0] + ctrl.timing[1]
-        if t_end > sc.duration:
-            notes.append(f"the time law ends at {t_end:g} s, after the run ({sc.duration:g} s)")
-        late = [t for t, _ in ctrl.prestress if t >= sc.duration]
-        if late:
-            notes.append(f"prestress steps at {late} s lie after the run and do nothing")
-        steps = list(ctrl.prestress) if prestress else []
-        if steps and n == 2:
-            steps = []  # the five-bar has no redundant drive to prestress
-            notes.append("prestress steps ignored: a 2-arm robot has no redundant drive")
+    prep = _prepare_run(params, sc, dt, prestress)
+    x0, p_s, reference, steps, notes = prep.x0, prep.p_s, prep.reference, prep.steps, prep.notes
+    torques, n_samples = prep.torques, prep.n_samples
     if closed_loop is None:
         outs = None
         if ctrl is not None:
