@@ -86,6 +86,9 @@ class CouplingFeedback:
         compiled code serves any poles); ``alpha_value`` their values.
     r11, f1 : casadi.SX
         ``x2 = r11 + f1 u`` (the joint forces).
+    MB1 : casadi.SX
+        ``M_B1`` on the chain tops, the matrix solved for ``r11`` (``J M^-1 J^T``
+        for the robot); its conditioning is the coupling's health.
     a_cl, B_cl : casadi.SX
         The closed loop ``x1' = a_cl + B_cl u`` (eq. 25 with ``u~ = u``).
     """
@@ -99,6 +102,7 @@ class CouplingFeedback:
     f1: ca.SX = field(repr=False)
     a_cl: ca.SX = field(repr=False)
     B_cl: ca.SX = field(repr=False)
+    MB1: ca.SX = field(repr=False)  # the chain tops' fictitious-input block (J M^-1 J^T)
 
     @property
     def system(self):
@@ -188,8 +192,7 @@ def coupling_feedback(
             "square, the original dynamics cannot be recovered on N (paper §3.4)",
             step=cda.k_star, what="rank M_B1", rank=len(tops), expected=pc,
         )
-    order = [ch for ch in chains]  # rows of the solve, in chain order
-    top_idx = [ch[-1] for ch in order]
+    top_idx = [ch[-1] for ch in chains]  # rows of the solve, in chain order
     mb1 = cda.MB[top_idx, :pc]
     mb2 = cda.MB[top_idx, pc:]
     ma = cda.Ma[top_idx]
@@ -203,13 +206,13 @@ def coupling_feedback(
                 step=cda.k_star, what="rank M_B1", rank=rk, expected=pc, point=pt,
             )
     # attraction: v_top = -sum_l alpha_l phi_l over each chain (eq. 24)
-    chain_poles = _split_poles(poles, [len(ch) for ch in order], "coupling")
-    n_alpha = sum(len(ch) for ch in order)
+    chain_poles = _split_poles(poles, [len(ch) for ch in chains], "coupling")
+    n_alpha = sum(len(ch) for ch in chains)
     alpha = ca.SX.sym("alpha", n_alpha)
     alpha_value = np.concatenate([characteristic_coefficients(pl) for pl in chain_poles])
     v = []
     pos = 0
-    for ch in order:
+    for ch in chains:
         terms = [alpha[pos + lvl] * restr[idx].expr for lvl, idx in enumerate(ch)]
         v.append(-ca.sum1(ca.vertcat(*terms)))
         pos += len(ch)
@@ -221,7 +224,7 @@ def coupling_feedback(
     b_cl = ca.mtimes(s.A12, f1) + s.B1
     return CouplingFeedback(
         cda=cda,
-        chains=tuple(order),
+        chains=tuple(chains),
         poles=tuple(chain_poles),
         alpha=alpha,
         alpha_value=alpha_value,
@@ -229,4 +232,5 @@ def coupling_feedback(
         f1=f1,
         a_cl=a_cl,
         B_cl=b_cl,
+        MB1=mb1,
     )

@@ -77,9 +77,7 @@ class ClosedLoop:
 
 
 def _health_expr(fb: CouplingFeedback, lin: IOLinearization | None) -> ca.SX:
-    cda = fb.cda
-    pc = fb.system.n_fictitious
-    mb1 = cda.MB[[ch[-1] for ch in fb.chains], :pc]
+    mb1 = fb.MB1
     parts = []
     if mb1.shape[0] <= 6:
         parts.append(hadamard_ratio(mb1))
@@ -573,8 +571,7 @@ def _start_residual(cl: ClosedLoop, x0: np.ndarray) -> tuple[bool, float]:
 def _singularity_message(cl: ClosedLoop, x: np.ndarray, t: float, w: np.ndarray) -> str:
     fb = cl.feedback
     s = fb.system
-    mb1 = fb.cda.MB[[ch[-1] for ch in fb.chains], : s.n_fictitious]
-    f = ca.Function("m", [s.x, s.p], [mb1])
+    f = ca.Function("m", [s.x, s.p], [fb.MB1])
     cond_mb1 = float(np.linalg.cond(np.array(f(x, s.p_value))))
     parts = [f"coupling matrix J M^-1 J^T condition number {cond_mb1:.3g}"]
     if cl.controller is not None:
