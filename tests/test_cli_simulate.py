@@ -157,9 +157,9 @@ def test_near_singular_stop_keeps_partial_results(tmp_path, capsys, monkeypatch)
     computed so far are written.  The threshold is raised to 0.22 here so that the
     ordinary S3 motion trips it (a real singularity cannot be reached by a path the
     workspace check lets through)."""
-    import closedchain.simulation.simulate as sim
+    import closedchain.simulation.integrate as integrate
 
-    monkeypatch.setattr(sim, "HEALTH_MIN", 0.22)  # S3 starts at 0.243, dips to 0.212
+    monkeypatch.setattr(integrate, "HEALTH_MIN", 0.22)  # S3 starts at 0.243, dips to 0.212
     out = tmp_path / "stop"
     code = main(["simulate", "paper", "--out", str(out), "--no-progress"])
     err = capsys.readouterr().err

@@ -56,9 +56,10 @@ def expand_poles(poles: Sequence[float], order: int, what: str = "coupling") -> 
 def _split_poles(poles: Sequence[float], orders: Sequence[int], what: str) -> list[tuple]:
     """Poles per chain: one list for every chain, or all of them in chain order.
 
-    ``poles`` may hold one value (all poles there), one value per level of a
-    chain (the same for every chain), or ``sum(orders)`` values (e.g. "all eight
-    coupling poles", chain after chain).
+    ``poles`` may hold one value (all poles there), one value per level of the
+    longest chain (a shorter chain, e.g. a velocity-level constraint's, takes
+    the first ones), or ``sum(orders)`` values (e.g. "all eight coupling poles",
+    chain after chain).
     """
     poles = tuple(float(p) for p in poles)
     if len(poles) == sum(orders) and len(set(orders)) > 0 and len(poles) != max(orders):
@@ -67,6 +68,9 @@ def _split_poles(poles: Sequence[float], orders: Sequence[int], what: str) -> li
             out.append(poles[pos : pos + order])
             pos += order
         return out
+    longest = max(orders, default=0)
+    if len(poles) == longest and len(set(poles)) > 1:
+        return [poles[:order] for order in orders]
     return [expand_poles(poles, order, what) for order in orders]
 
 
@@ -151,6 +155,12 @@ def coupling_feedback(
         ``c'' + 50 c' + 625 c = 0``, robot.md) or all of them, chain after chain
         (eight for the default robot).
 
+    For a redundant closure (``cda.n_redundant_constraints > 0``) ``M_B1`` has
+    fewer rows than there are constraint forces; the forces are then the
+    minimum-norm solution ``M_B1^T (M_B1 M_B1^T)^-1 (...)``.  Every other
+    solution differs from it by forces ``G^T dlambda = 0`` that do no work and
+    leave the motion unchanged (the structure is statically indeterminate).
+
     Raises
     ------
     RankConditionError
@@ -170,8 +180,8 @@ def coupling_feedback(
                 "with this construction", step=r.level, what="chain structure",
             )
     chains = []
-    for j in range(s.n_constraints):
-        chain = [j]
+    for root in (r for r in restr if r.level == 0):
+        chain = [root.index]
         while True:
             children = [r.index for r in restr if r.parent == chain[-1]]
             if not children:
@@ -186,7 +196,8 @@ def coupling_feedback(
             "inputs (paper §3.3)", step=cda.k_star, what="rows of M_B",
         )
     pc = s.n_fictitious
-    if len(tops) != pc:
+    redundant = len(tops) < pc and cda.n_redundant_constraints > 0
+    if len(tops) != pc and not redundant:
         raise RankConditionError(
             f"r_k* = {len(tops)} independent rows but {pc} fictitious inputs: M_B1 is not "
             "square, the original dynamics cannot be recovered on N (paper §3.4)",
@@ -199,11 +210,11 @@ def coupling_feedback(
     check = ca.Function("mb1", [s.x, s.p], [mb1])
     for pt in cda.points:
         rk = _rank(np.array(check(pt, s.p_value)), cda.rank_tol)
-        if rk != pc:
+        if rk != len(tops):
             raise RankConditionError(
                 f"M_B1 (the fictitious inputs' columns of M_B^{cda.k_star}) is singular: "
-                f"rank {rk} < {pc} at x = {_fmt_point(pt)} (paper §3.4)",
-                step=cda.k_star, what="rank M_B1", rank=rk, expected=pc, point=pt,
+                f"rank {rk} < {len(tops)} at x = {_fmt_point(pt)} (paper §3.4)",
+                step=cda.k_star, what="rank M_B1", rank=rk, expected=len(tops), point=pt,
             )
     # attraction: v_top = -sum_l alpha_l phi_l over each chain (eq. 24)
     chain_poles = _split_poles(poles, [len(ch) for ch in chains], "coupling")
@@ -217,7 +228,11 @@ def coupling_feedback(
         v.append(-ca.sum1(ca.vertcat(*terms)))
         pos += len(ch)
     v = ca.vertcat(*v)
-    sol = ca.solve(mb1, ca.horzcat(v - ma, -mb2))
+    rhs = ca.horzcat(v - ma, -mb2)
+    if redundant:  # statically indeterminate: the minimum-norm forces M_B1^T (M_B1 M_B1^T)^-1
+        sol = ca.mtimes(mb1.T, ca.solve(ca.mtimes(mb1, mb1.T), rhs))
+    else:
+        sol = ca.solve(mb1, rhs)
     r11 = sol[:, 0]
     f1 = sol[:, 1:]
     a_cl = s.a + ca.mtimes(s.A12, r11)

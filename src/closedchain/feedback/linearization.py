@@ -34,11 +34,23 @@ from closedchain.feedback.coupling import (
 
 @dataclass(frozen=True)
 class Output:
-    """One controlled output: ``h(x1)`` (``feedthrough`` None) or ``k^T u``."""
+    """One controlled output: ``h(x1)``, or ``k^T u`` (relative degree 0).
+
+    ``feedthrough`` gives constant weights ``k`` (the paper's
+    ``y3 = tau1 + tau2 + tau3``); ``row`` and ``offset`` a state-dependent
+    one, ``y = row(x1) u + offset(x1)``.
+    """
 
     name: str
     h: ca.SX | None = field(default=None, repr=False)
     feedthrough: tuple[float, ...] | None = None
+    row: ca.SX | None = field(default=None, repr=False)
+    offset: ca.SX | None = field(default=None, repr=False)
+
+    @property
+    def direct(self) -> bool:
+        """Whether the output depends on the inputs directly (relative degree 0)."""
+        return self.feedthrough is not None or self.row is not None
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,6 +124,16 @@ def io_linearization(
             rhos.append(0)
             ys.append(ca.SX(0))
             continue
+        if out.row is not None:
+            row = ca.reshape(out.row, 1, out.row.numel())
+            if row.numel() != s.n_inputs:
+                raise ModelError(f"output {out.name}: {row.numel()} weights for {s.n_inputs} "
+                                 "inputs")
+            rows.append(row)
+            bs.append([out.offset if out.offset is not None else ca.SX(0)])
+            rhos.append(0)
+            ys.append(ca.SX(0))
+            continue
         lie = [out.h]
         for _ in range(s.state_dim):
             grad = ca.jacobian(lie[-1], x)
@@ -138,7 +160,7 @@ def io_linearization(
     for rho, lie in zip(rhos, bs, strict=True):
         if rho == 0:
             v.append(w[iw])
-            b.append(ca.SX(0))
+            b.append(lie[0] if lie else ca.SX(0))
             iw += 1
             continue
         acc = w[iw + rho]

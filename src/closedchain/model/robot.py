@@ -23,9 +23,12 @@ import numpy as np
 
 from closedchain import cache
 from closedchain.descriptor.system import InputAffineSystem
+from closedchain.mechanics.mechanism import POSITION, Mechanism, SymbolTable
 from closedchain.params import RobotParameters
 
 N_ARM_PARAMS = 9
+#: the entries of one arm's parameter vector (RobotParameters.vector)
+ARM_PARAMETER_NAMES = ("r0x", "r0y", "l1", "l2", "m1", "m2", "Th1", "Th2", "me")
 
 
 def _build_arm_function_text() -> str:
@@ -229,4 +232,47 @@ def build_robot(params: RobotParameters) -> RobotModel:
         build_time_s=time.perf_counter() - t0,
         cache_hit=hit,
         _arm=arm,
+    )
+
+
+def robot_mechanism(params: RobotParameters | None = None) -> Mechanism:
+    """The paper's robot as a :class:`~closedchain.mechanics.Mechanism` (one producer of many).
+
+    The per-arm Lagrange subsystems and their assembly (eqs. 8-14) are those of
+    :func:`build_robot`; the mechanism adds names and declared outputs: ``tips``
+    (every arm's tip, x then y), ``x_tcp``/``y_tcp`` (arm 1's tip, paper eq.
+    27), ``kinetic_energy`` and ``energy`` (the same: the robot has no potential
+    energy, paper eq. 5).  The constraint forces are the joint forces ``F``
+    (``G_F = J^T``, so ``lambda = F``).
+    """
+    from closedchain.params import default_parameters
+
+    params = params or default_parameters()
+    model = build_robot(params)
+    s = model.system
+    n = params.n_arms
+    names = state_names(n)
+    tips = s.extras["tips"]
+    declared = {"tips": tips, "x_tcp": tips[0], "y_tcp": tips[1],
+                "kinetic_energy": s.extras["T"], "energy": s.extras["T"]}
+
+    def table() -> SymbolTable:
+        import sympy as sp
+
+        vals = {sp.Symbol(nm, real=True): s.x[i] for i, nm in enumerate(names)}
+        for i, nm in enumerate(names[: 2 * n]):  # q' = dq
+            vals[sp.Symbol(f"{nm}_dot", real=True)] = s.x[2 * n + i]
+        inputs = tuple(sp.Symbol(nm, real=True) for nm in torque_names(n))
+        return SymbolTable(vals, inputs)
+
+    return Mechanism(
+        system=s, coordinates=names[: 2 * n], speeds=names[2 * n :],
+        constraints=constraint_names(n), inputs=torque_names(n),
+        constraint_levels=(POSITION,) * s.n_constraints, declared_outputs=declared,
+        conservative=True, name=s.name, build_time_s=model.build_time_s,
+        cache_hit=model.cache_hit,
+        parameters={f"{k}_{i + 1}": float(v) for i, row in
+                    enumerate(params.vector().reshape(n, N_ARM_PARAMS))
+                    for k, v in zip(ARM_PARAMETER_NAMES, row, strict=True)},
+        symbol_table=table, producer=model,
     )

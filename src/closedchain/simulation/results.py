@@ -56,28 +56,51 @@ class SimulationResult:
     meta: dict[str, Any] = field(default_factory=dict)
     error: str | None = None
 
+    trajectory: Any = field(default=None, repr=False)
+
     @classmethod
-    def from_outputs(cls, *, params, scenario, t, x, out, n_out, reference, y3, settings,
-                     stats, consistent_start, torque_free, meta, error) -> SimulationResult:
+    def from_trajectory(cls, traj: Any, *, params: Any, scenario: Any, n_extra: int,
+                        torque_free: bool, meta: dict[str, Any]) -> SimulationResult:
+        """The robot's view of a run of its mechanism (robot.md's columns and keys)."""
         n = params.n_arms
-        cols = {}
-        pos = 0
-        for key, size in n_out.items():
-            cols[key] = out[:, pos : pos + size]
-            pos += size
+        refs = traj.references
         return cls(
-            params=params, scenario=scenario, t=t, q=x[:, : 2 * n], dq=x[:, 2 * n :],
-            tau=cols["u"], F=cols["F"], c=cols["c"],
-            tips=cols["tips"].reshape(-1, n, 2), energy=cols["T"][:, 0],
-            health=cols["health"][:, 0], reference=reference, y3=y3, settings=settings,
-            stats=stats, consistent_start=consistent_start, torque_free=torque_free,
-            meta=meta, error=error,
+            params=params, scenario=scenario, t=traj.t, q=traj.q, dq=traj.u,
+            tau=traj.inputs, F=traj.constraint_forces, c=traj.residuals,
+            tips=traj.declared["tips"].reshape(-1, n, 2),
+            energy=traj.declared["kinetic_energy"][:, 0], health=traj.health,
+            reference=None if refs is None else refs[:, :2],
+            y3=None if (refs is None or not n_extra) else refs[:, 2],
+            settings=traj.settings, stats=traj.stats,
+            consistent_start=traj.consistent_start, torque_free=torque_free, meta=meta,
+            error=traj.error, trajectory=traj,
         )
 
     # ---------------------------------------------------------------- views
     @property
     def n_arms(self) -> int:
         return self.params.n_arms
+
+    # the general names of mechanism.md (the robot's arrays under them)
+    @property
+    def u(self) -> np.ndarray:
+        """Speeds (the joint rates ``dq``)."""
+        return self.dq
+
+    @property
+    def inputs(self) -> np.ndarray:
+        """True inputs (the drive torques ``tau``)."""
+        return self.tau
+
+    @property
+    def constraint_forces(self) -> np.ndarray:
+        """Constraint forces (the joint forces ``F``)."""
+        return self.F
+
+    @property
+    def residuals(self) -> np.ndarray:
+        """Constraint residuals ``c``."""
+        return self.c
 
     @property
     def x(self) -> np.ndarray:

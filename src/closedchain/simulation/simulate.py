@@ -1,89 +1,56 @@
-"""Simulation on the attractive manifold N (paper §3.3-3.5, eq. 25).
+"""The robot's scenarios on the simulation core (robot.md S1-S3 and scenario files).
 
-The closed loop ``x1' = a + B r + B f u`` of the coupling feedback is an
-ordinary ODE, integrated with :func:`scipy.integrate.solve_ivp` from
-consistent or inconsistent states.  The input ``u`` is constant torques or the
-input-output linearizing controller on N (§3.5).  Integration proceeds
-piecewise between the times where an input or the reference is not smooth.
+A thin adapter: the scenario says where the robot starts, which torques act
+or which path the TCP tracks with which prestress steps; the robot is a
+mechanism (:func:`closedchain.model.robot.robot_mechanism`), its analysis at
+the home state gives the coupling feedback, and the run goes through the same
+segments, integration and samples as any mechanism
+(:mod:`closedchain.simulation.core`).  The result keeps robot.md's output
+contract (:class:`~closedchain.simulation.results.SimulationResult`).
 
-Hot path: one compiled function (C via CasADi, :mod:`closedchain.descriptor.compile`)
-per right-hand-side call gives ``x1'`` from the state (and, with the
-controller, the reference vector); the joint forces, residuals and torques are
-evaluated by a second compiled function at the output samples only.
+:func:`simulate` is also the general entry point: a
+:class:`~closedchain.mechanics.Mechanism` as its first argument runs
+:func:`closedchain.simulation.core.simulate_mechanism` (mechanism.md).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import casadi as ca
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from closedchain import __version__
 from closedchain.analysis import analyze_robot
-from closedchain.descriptor.compile import compile_function
-from closedchain.errors import KinematicsError, ModelError, ScenarioError, SimulationError
-from closedchain.feedback.coupling import CouplingFeedback
-from closedchain.feedback.linearization import (
-    IOLinearization,
-    Output,
-    hadamard_ratio,
-    io_linearization,
-)
+from closedchain.errors import KinematicsError, ScenarioError
+from closedchain.feedback.linearization import Output
+from closedchain.feedback.tracking import Tracking, tracking_law
+from closedchain.mechanics.mechanism import Mechanism
 from closedchain.model import kinematics
-from closedchain.model.robot import RobotModel
+from closedchain.model.robot import robot_mechanism
 from closedchain.params import RobotParameters, default_parameters, parameters_to_dict
+from closedchain.simulation import core
+from closedchain.simulation import segments as seg_mod
+from closedchain.simulation.closed_loop import ClosedLoop, build_closed_loop_of
+from closedchain.simulation.core import (  # noqa: F401 - the robot's settings, re-exported
+    CONSISTENT_TOL,
+    DEFAULT_ATOL,
+    DEFAULT_DT,
+    DEFAULT_METHOD,
+    DEFAULT_RTOL,
+    MAX_RHS_EVALUATIONS,
+    MAX_SAMPLES,
+    METHODS,
+)
+from closedchain.simulation.drive import ConstantDrive, ReferenceDrive
+from closedchain.simulation.integrate import HEALTH_MIN, Progress, integrate
 from closedchain.simulation.reference import Path, QuinticTimeLaw, Reference
 from closedchain.simulation.results import SimulationResult
 from closedchain.simulation.scenario import Scenario, get_scenario, scenario_to_dict
-
-METHODS = ("RK45", "DOP853", "Radau", "BDF", "LSODA")
-#: defaults: DOP853 at rtol 1e-9 / atol 1e-11 keeps the coupling errors on their
-#: analytic decay law to ~1e-8 relative and the residual at ~1e-12 m (robot.md).
-DEFAULT_METHOD = "DOP853"
-DEFAULT_RTOL = 1e-9
-DEFAULT_ATOL = 1e-11
-DEFAULT_DT = 1e-3
-#: the run stops when |det D| / prod ||D_i|| of the decoupling matrix, or of
-#: M_B1 (the coupling matrix J M^-1 J^T), falls below this (near-singular).
-HEALTH_MIN = 1e-6
-#: most output samples a run may write (10 million rows is about 3 GB of CSV)
-MAX_SAMPLES = 10_000_000
-#: most right-hand-side evaluations a run may use before it stops (stiff or
-#: diverging dynamics; about a minute of integration at 10 us each)
-MAX_RHS_EVALUATIONS = 5_000_000
-#: a start is consistent when |c| and |c'| are below this (m, m/s)
-CONSISTENT_TOL = 1e-10
-
-
-@dataclass(frozen=True, eq=False)
-class ClosedLoop:
-    """The compiled closed loop of one robot and one input mode."""
-
-    model: RobotModel
-    feedback: CouplingFeedback
-    controller: IOLinearization | None
-    rhs: Callable[..., np.ndarray]
-    jac: Callable[..., np.ndarray] | None
-    outputs: Callable[..., np.ndarray]
-    health: Callable[..., np.ndarray]
-    n_out: dict[str, int]
-    build_time_s: float
-
-
-def _health_expr(fb: CouplingFeedback, lin: IOLinearization | None) -> ca.SX:
-    mb1 = fb.MB1
-    parts = []
-    if mb1.shape[0] <= 6:
-        parts.append(hadamard_ratio(mb1))
-    if lin is not None and lin.D.shape[0] <= 6:
-        parts.append(hadamard_ratio(lin.D))
-    return ca.mmin(ca.vertcat(*parts)) if parts else ca.SX(1.0)
+from closedchain.simulation.trajectory import Trajectory
 
 
 def build_closed_loop(
@@ -94,7 +61,11 @@ def build_closed_loop(
     tracking_poles: tuple[float, ...] | None = None,
     jacobian: bool = False,
 ) -> ClosedLoop:
-    """Model, algorithm, feedback (and controller), compiled for simulation."""
+    """The robot's compiled closed loop: analysis at home, feedback, controller on N.
+
+    ``controller_outputs`` (from :func:`robot_outputs`) selects the TCP
+    controller; the reference is the run's (any path fits the same closed loop).
+    """
     t0 = time.perf_counter()
     if coupling_poles is not None:
         from closedchain.params import ControllerParameters
@@ -103,53 +74,25 @@ def build_closed_loop(
             coupling_poles=tuple(coupling_poles),
             tracking_poles=params.controller.tracking_poles,
         ))
-    model, _cda, fb = analyze_robot(params)
-    s = fb.system
-    x, p, alpha = s.x, s.p, fb.alpha
-    tips = s.extras["tips"]
-    health = None
-    if controller_outputs is None:
-        u = ca.SX.sym("u", s.n_inputs)
-        lin = None
-        xdot = fb.a_cl + ca.mtimes(fb.B_cl, u)
-        ins = [x, u, p, alpha]
-        fixed = {2: s.p_value, 3: fb.alpha_value}
-        u_expr = u
-        health = _health_expr(fb, None)
-    else:
+    mech = robot_mechanism(params)
+    model, _cda, fb = analyze_robot(params, model=mech.producer)
+    law = None
+    if controller_outputs is not None:
+        outs = _bind_tip_outputs(controller_outputs, mech)
         poles = tracking_poles or params.controller.tracking_poles
-        lin = io_linearization(fb, _bind_tip_outputs(controller_outputs, s), poles)
-        if lin.relative_degrees[:2] != (2, 2) or any(lin.relative_degrees[2:]):
-            raise ModelError(  # the reference vector below is laid out for exactly this
+        spec = Tracking(outputs=outs, reference=[0.0] * len(outs), poles=poles)
+        law = tracking_law(spec, mech, fb)
+        if law.relative_degrees[:2] != (2, 2) or any(law.relative_degrees[2:]):
+            from closedchain.errors import ModelError
+
+            raise ModelError(  # the robot's reference gives y, y', y'' of the TCP only
                 f"the TCP controller expects relative degrees (2, 2, 0, ...), found "
-                f"{lin.relative_degrees}"
+                f"{law.relative_degrees}"
             )
-        xdot = fb.a_cl + ca.mtimes(fb.B_cl, lin.u)
-        ins = [x, lin.w, p, alpha, lin.kappa]
-        fixed = {2: s.p_value, 3: fb.alpha_value, 4: lin.kappa_value}
-        u_expr = lin.u
-        health = _health_expr(fb, lin)
-    forces = fb.r11 + ca.mtimes(fb.f1, u_expr)
-    outs = [u_expr, forces, s.c, tips, s.extras["T"], health]
-    n_out = {"u": s.n_inputs, "F": s.n_fictitious, "c": s.n_constraints,
-             "tips": tips.numel(), "T": 1, "health": 1}
-    f_rhs = compile_function(ca.Function("cc_rhs", ins, [xdot]))
-    f_out = compile_function(ca.Function("cc_outputs", ins, [ca.vertcat(*outs)]))
-    f_health = compile_function(ca.Function("cc_health", ins, [health]))
-    f_jac = None
-    if jacobian:
-        f_jac = compile_function(ca.Function("cc_jac", ins, [ca.jacobian(xdot, x)])).bind(fixed)
-    return ClosedLoop(
-        model=model,
-        feedback=fb,
-        controller=lin,
-        rhs=f_rhs.bind(fixed),
-        jac=f_jac,
-        outputs=f_out.bind(fixed),
-        health=f_health.bind(fixed),
-        n_out=n_out,
-        build_time_s=time.perf_counter() - t0,
-    )
+    cl = build_closed_loop_of(mech, fb, law, declared=("tips", "kinetic_energy"),
+                              jacobian=jacobian, model=model)
+    object.__setattr__(cl, "build_time_s", time.perf_counter() - t0)
+    return cl
 
 
 def robot_outputs(params: RobotParameters, extra: Any = None, *,
@@ -189,17 +132,10 @@ def robot_outputs(params: RobotParameters, extra: Any = None, *,
     return outs
 
 
-def _bind_tip_outputs(outs: list[Output], model_sys) -> list[Output]:
-    tips = model_sys.extras["tips"]
-    res = []
-    for o in outs:
-        if o.name == "x_tcp":
-            res.append(Output("x_tcp", h=tips[0]))
-        elif o.name == "y_tcp":
-            res.append(Output("y_tcp", h=tips[1]))
-        else:
-            res.append(o)
-    return res
+def _bind_tip_outputs(outs: list[Output], mech: Mechanism) -> list[Output]:
+    """``x_tcp``/``y_tcp`` bound to the mechanism's declared outputs (arm 1's tip, eq. 27)."""
+    return [Output(o.name, h=mech.declared_outputs[o.name])
+            if o.name in ("x_tcp", "y_tcp") and o.h is None else o for o in outs]
 
 
 def start_state(params: RobotParameters, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -228,33 +164,6 @@ def start_state(params: RobotParameters, scenario: Scenario) -> tuple[np.ndarray
                                     f"for a {n}-arm robot, got {off.size}")
         q = q + np.deg2rad(off)
     return np.r_[q, dq], p_s
-
-
-class _NonFinite(ArithmeticError):
-    def __init__(self, t: float) -> None:
-        super().__init__(t)
-        self.t = t
-
-
-class _Progress:
-    def __init__(self, enabled: bool, total: float) -> None:
-        self.bar = None
-        if enabled:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=round(total, 6), unit="s", delay=1.0, leave=False,
-                            bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s simulated "
-                            "[{elapsed}<{remaining}]")
-        self.last = 0.0
-
-    def update(self, t: float) -> None:
-        if self.bar is not None and t > self.last:
-            self.bar.update(round(t - self.last, 6))
-            self.last = t
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 @dataclass(frozen=True)
@@ -317,10 +226,41 @@ def _prepare_run(params: RobotParameters, sc: Scenario, dt: float, prestress: bo
     return _Run(x0, p_s, reference, steps, notes, torques, n_samples)
 
 
+
+
+def robot_reference(reference: Reference, steps: Sequence[tuple[float, float]],
+                    n_extra: int) -> Callable[[float], tuple[np.ndarray, ...]]:
+    """``(y, y', y'')`` of the TCP controller's outputs: the path, then the prestress.
+
+    The first extra output follows the prestress steps (right-continuous, robot.md
+    S3), the others are held at zero.
+    """
+    zeros = np.zeros(n_extra)
+
+    def ref(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        y, dy, ddy = reference(t)
+        if not n_extra:
+            return y, dy, ddy
+        extra = zeros.copy()
+        for ts, value in steps:
+            if t >= ts:
+                extra[0] = value
+        return np.r_[y, extra], np.r_[dy, zeros], np.r_[ddy, zeros]
+
+    return ref
+
+
 def simulate(
-    scenario: Scenario | str = "paper",
+    target: Mechanism | Scenario | str = "paper",
     params: RobotParameters | None = None,
     *,
+    duration: float | None = None,
+    q: Any = None,
+    u: Any = None,
+    inputs: Any = None,
+    controller: Tracking | None = None,
+    coupling_poles: Sequence[float] | None = None,
+    breakpoints: Sequence[float] = (),
     method: str = DEFAULT_METHOD,
     rtol: float = DEFAULT_RTOL,
     atol: float = DEFAULT_ATOL,
@@ -329,21 +269,29 @@ def simulate(
     progress: bool = False,
     closed_loop: ClosedLoop | None = None,
     max_rhs_evaluations: int | None = None,
-) -> SimulationResult:
-    """Simulate a scenario on the attractive manifold (paper eq. 25, §3.5, §4).
+) -> SimulationResult | Trajectory:
+    """Simulate on the attractive manifold (paper eq. 25, §3.5, §4).
+
+    Two forms:
+
+    * ``simulate(mech, duration=..., q=..., u=..., inputs=..., controller=...)``
+      for any :class:`~closedchain.mechanics.Mechanism`: see
+      :func:`closedchain.simulation.core.simulate_mechanism`; returns a
+      :class:`~closedchain.simulation.trajectory.Trajectory`;
+    * ``simulate(scenario, params)`` for the robot: a built-in name (``free``,
+      ``torque``, ``paper``), a scenario file or a Scenario, on the robot of
+      ``params`` (default: robot.md's); returns a
+      :class:`~closedchain.simulation.results.SimulationResult`.
 
     Parameters
     ----------
-    scenario : Scenario or str
-        A built-in name (``free``, ``torque``, ``paper``) or file, or a Scenario.
-    params : RobotParameters, optional
-        The robot (default: robot.md's).
     method, rtol, atol : str, float, float
         The :func:`scipy.integrate.solve_ivp` method and tolerances.
     dt : float
         Output sample period (s).
     prestress : bool
-        False drops the prestress steps (to compare the TCP path with and without).
+        Robot only: False drops the prestress steps (to compare the TCP path
+        with and without).
     progress : bool
         Show a progress bar (after one second) on the terminal.
     closed_loop : ClosedLoop, optional
@@ -354,25 +302,63 @@ def simulate(
 
     Raises
     ------
-    ScenarioError, KinematicsError, ParameterError
+    ScenarioError, KinematicsError, ParameterError, ModelError
         For bad input, before any integration.
     SimulationError
         When the run must stop (near-singular matrix, integrator failure); its
         ``partial`` attribute holds the result up to that time.
     """
+    if isinstance(target, Mechanism):
+        if params is not None:
+            raise ScenarioError("simulate(mechanism, ...): robot parameters do not apply to a "
+                                "mechanism; give duration=, q=, u= as keywords")
+        if prestress is not True:
+            raise ScenarioError("simulate(mechanism, ...): prestress= is for the robot's "
+                                "scenarios; give the prestress as a Tracking output")
+        return core.simulate_mechanism(
+            target, duration, q, u, inputs=inputs, controller=controller,
+            coupling_poles=coupling_poles, method=method, rtol=rtol, atol=atol, dt=dt,
+            breakpoints=breakpoints, progress=progress, closed_loop=closed_loop,
+            max_rhs_evaluations=max_rhs_evaluations)
+    general = {"duration": duration, "q": q, "u": u, "inputs": inputs,
+               "controller": controller, "coupling_poles": coupling_poles}
+    given = [k for k, v in general.items() if v is not None] + (
+        ["breakpoints"] if breakpoints else [])
+    if given:
+        raise ScenarioError(f"simulate(scenario): {', '.join(given)} apply to a Mechanism "
+                            "(cc.robot_mechanism(params) or Mechanism.from_system); a "
+                            "scenario sets them in its file")
+    if isinstance(target, Mechanism | Scenario | str):
+        return _simulate_robot(target, params, method=method, rtol=rtol, atol=atol, dt=dt,
+                               prestress=prestress, progress=progress,
+                               closed_loop=closed_loop,
+                               max_rhs_evaluations=max_rhs_evaluations)
+    raise ScenarioError(f"simulate: the first argument must be a Mechanism, a Scenario or a "
+                        f"scenario name, got {type(target).__name__}")
+
+
+def _simulate_robot(
+    scenario: Scenario | str,
+    params: RobotParameters | None,
+    *,
+    method: str,
+    rtol: float,
+    atol: float,
+    dt: float,
+    prestress: bool,
+    progress: bool,
+    closed_loop: ClosedLoop | None,
+    max_rhs_evaluations: int | None,
+) -> SimulationResult:
     params = params or default_parameters()
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
-    _check_settings(method, rtol, atol, dt, sc)
+    core.check_settings(method, rtol, atol, dt, sc.duration)
     n = params.n_arms
     ctrl = sc.controller
     src = sc.source or f"built-in scenario '{sc.name}'"
     prep = _prepare_run(params, sc, dt, prestress)
-    x0, p_s, reference, steps, notes = prep.x0, prep.p_s, prep.reference, prep.steps, prep.notes
-    torques, n_samples = prep.torques, prep.n_samples
     if closed_loop is None:
-        outs = None
-        if ctrl is not None:
-            outs = robot_outputs(params, ctrl.extra_outputs, where=src)
+        outs = robot_outputs(params, ctrl.extra_outputs, where=src) if ctrl else None
         t_b = time.perf_counter()
         closed_loop = build_closed_loop(
             params,
@@ -386,211 +372,36 @@ def simulate(
         build_time = 0.0
     cl = closed_loop
     n_extra = (n - 2) if ctrl is not None else 0
-
-    u_const = np.asarray(torques if torques is not None else np.zeros(n), float)
-    T = sc.duration
-    breaks = {0.0, T}
-    if reference is not None:
-        breaks |= {b for b in reference.breakpoints if 0 < b < T}
-    breaks |= {t for t, _ in steps if 0 < t < T}
-    breaks = sorted(breaks)
-    t_samples = np.arange(n_samples) * dt
-    if t_samples[-1] < T - 1e-12:
-        t_samples = np.r_[t_samples, T]
-
-    def y3_at(t: float) -> float:
-        val = 0.0
-        for ts, v in steps:
-            if t >= ts:
-                val = v
-        return val
-
-    w = np.zeros(cl.controller.n_reference) if cl.controller is not None else None
-
-    def fill_w(t: float, y3: float) -> np.ndarray:
-        y, dy, ddy = reference(t)
-        w[0], w[1], w[2] = y[0], dy[0], ddy[0]
-        w[3], w[4], w[5] = y[1], dy[1], ddy[1]
-        if n_extra:
-            w[6] = y3
-        return w
-
-    def drive(t: float, y3: float) -> np.ndarray:
-        """The second input of the compiled functions: torques or the reference vector."""
-        return u_const if w is None else fill_w(t, y3)
-
+    u_const = np.asarray(prep.torques if prep.torques is not None else np.zeros(n), float)
+    breaks: list[float] = [t for t, _ in prep.steps]
+    if cl.tracking is None:
+        drive: Any = ConstantDrive(u_const)
+    else:
+        ref = robot_reference(prep.reference, prep.steps, n_extra)
+        drive = ReferenceDrive(cl.tracking.with_reference(ref))
+        breaks += list(prep.reference.breakpoints)
+    segs = seg_mod.segments(sc.duration, dt, breaks)
+    prog = Progress(progress, sc.duration)
     max_rhs = MAX_RHS_EVALUATIONS if max_rhs_evaluations is None else int(max_rhs_evaluations)
-    prog = _Progress(progress, T)
-    rhs_f, jac_f, health_f = cl.rhs, cl.jac, cl.health
-    n_state = x0.size
-    counter = [0]
-    capped, cap_mark = [False], [None]
-    all_t, all_x = [], []
-    stats = {"nfev": 0, "njev": 0, "nlu": 0}
-    wall = 0.0
-    x = x0.copy()
-    failure: SimulationError | None = None
-    for ia in range(len(breaks) - 1):
-        ta, tb = breaks[ia], breaks[ia + 1]
-        y3 = y3_at(0.5 * (ta + tb))
-        last = ia == len(breaks) - 2
-        mask = (t_samples >= ta - 1e-12) & ((t_samples < tb - 1e-12) | last)
-        t_keep = np.clip(t_samples[mask], ta, tb)
-        # tb is always evaluated (the next segment starts there), kept only if a sample
-        t_eval = t_keep if (t_keep.size and t_keep[-1] == tb) else np.r_[t_keep, tb]
-
-        def rhs(t, x, _y3=y3):
-            counter[0] += 1
-            if counter[0] & 255 == 0:
-                prog.update(t)
-            v = rhs_f(x, drive(t, _y3))
-            if not math.isfinite(v.sum()):  # else scipy's step loop may never end
-                raise _NonFinite(t)
-            if counter[0] > max_rhs:
-                capped[0] = True  # the event below ends the segment at the last step
-            return v
-
-        def ev(t, x, _y3=y3):  # terminal: a near-singular coupling or decoupling matrix
-            if capped[0]:  # a sign change just before this step's end: stop there
-                if cap_mark[0] is None:
-                    cap_mark[0] = t - 1e-14 * (1.0 + abs(t))
-                return cap_mark[0] - t
-            return health_f(x, drive(t, _y3))[0] - HEALTH_MIN
-
-        ev.terminal = True
-        jac = None
-        if jac_f is not None:
-            def jac(t, x, _y3=y3):
-                return jac_f(x, drive(t, _y3)).reshape(n_state, n_state, order="F")
-        if ev(ta, x) < 0:  # events only see sign changes: check the segment's start
-            failure = SimulationError(_singularity_message(cl, x, ta, drive(ta, y3)), t=ta)
-            break
-        kw: dict[str, Any] = {"rtol": rtol, "atol": atol, "events": ev}
-        if jac is not None:
-            kw["jac"] = jac
-        tw = time.perf_counter()
-        try:
-            sol = solve_ivp(rhs, (ta, tb), x, method=method, t_eval=t_eval, **kw)
-        except _NonFinite as exc:
-            wall += time.perf_counter() - tw
-            failure = SimulationError(
-                f"the right-hand side became non-finite at t = {exc.t:.6g} s (a singular "
-                "configuration or a diverging state); results up to t = "
-                f"{ta:.6g} s are kept", t=exc.t)
-            break
-        wall += time.perf_counter() - tw
-        stats["nfev"] += sol.nfev
-        stats["njev"] += sol.njev
-        stats["nlu"] += sol.nlu
-        keep = min(sol.t.size, t_keep.size)
-        all_t.append(sol.t[:keep])
-        all_x.append(sol.y[:, :keep].T)
-        if capped[0]:
-            te = float(sol.t_events[0][0]) if sol.t_events[0].size else float(sol.t[-1])
-            failure = SimulationError(
-                f"stopped at t = {te:.6g} s after {max_rhs} right-hand-side evaluations "
-                "(very fast or stiff dynamics, e.g. huge torques): try --method Radau, a "
-                "looser --rtol, or a shorter duration; the results so far are kept", t=te)
-            break
-        if sol.status == 1 and sol.t_events[0].size:
-            te = float(sol.t_events[0][0])
-            xe = sol.y_events[0][0]
-            msg = _singularity_message(cl, xe, te, drive(te, y3))
-            failure = SimulationError(msg, t=te)
-            break
-        if sol.status < 0:
-            failure = SimulationError(
-                f"the integrator {method} failed at t = {sol.t[-1] if sol.t.size else ta:.6g} s: "
-                f"{sol.message} (try a smaller --rtol/--atol or --method Radau)",
-                t=float(sol.t[-1]) if sol.t.size else ta,
-            )
-            break
-        x = sol.y[:, -1].copy()
+    integ = integrate(cl, segs, prep.x0, drive, method=method, rtol=rtol, atol=atol,
+                      max_rhs=max_rhs, progress=prog, subject="robot")
     prog.close()
-    tt = np.concatenate(all_t) if all_t else np.zeros(0)
-    xx = np.vstack(all_x) if all_x else np.zeros((0, n_state))
-    # outputs at the samples: prestress value right-continuous at its step times
-    y3s = np.array([y3_at(t) for t in tt])
-    nout = sum(cl.n_out.values())
-    out = np.zeros((tt.size, nout))
-    refs = np.zeros((tt.size, 2)) if reference is not None else None
-    for k in range(tt.size):
-        out[k] = cl.outputs(xx[k], drive(tt[k], y3s[k]))
-        if refs is not None:
-            refs[k] = w[[0, 3]]
     settings = {
         "method": method, "rtol": rtol, "atol": atol, "dt": dt,
         "prestress": prestress, "health_min": HEALTH_MIN,
-        "coupling_poles": [list(pl) for pl in cl.feedback.poles],
-        "tracking_poles": [list(pl) for pl in cl.controller.poles] if cl.controller else None,
-        "relative_degrees": list(cl.controller.relative_degrees) if cl.controller else None,
-        "breakpoints": breaks,
-        "notes": notes,
+        "breakpoints": [0.0] + [s.tb for s in segs],
+        "notes": prep.notes,
     }
-    consistent, c0 = _start_residual(cl, x0)
-    result = SimulationResult.from_outputs(
-        params=params,
-        scenario=sc,
-        t=tt,
-        x=xx,
-        out=out,
-        n_out=cl.n_out,
-        reference=refs,
-        y3=y3s if n_extra else None,
-        settings=settings,
-        stats={
-            "wall_time_s": wall,
-            "build_time_s": build_time,
-            "n_rhs_evaluations": int(stats["nfev"]),
-            "n_jacobian_evaluations": int(stats["njev"]),
-            "n_lu_decompositions": int(stats["nlu"]),
-            "us_per_rhs_evaluation": 1e6 * wall / max(stats["nfev"], 1),
-        },
-        consistent_start=consistent,
-        torque_free=(cl.controller is None and not np.any(u_const)),
+    traj = core._trajectory(cl.mechanism, cl, integ, prep.x0, drive, segs, build_time,
+                            settings, driven=cl.tracking is not None or bool(np.any(u_const)))
+    result = SimulationResult.from_trajectory(
+        traj, params=params, scenario=sc, n_extra=n_extra,
+        torque_free=(cl.tracking is None and not np.any(u_const)),
         meta={"version": __version__, "parameters": parameters_to_dict(params),
-              "scenario": scenario_to_dict(sc), "start_tcp_target": list(map(float, p_s)),
-              "initial_residual": c0},
-        error=str(failure) if failure else None,
+              "scenario": scenario_to_dict(sc), "start_tcp_target": list(map(float, prep.p_s)),
+              "initial_residual": traj.initial_residual},
     )
-    if failure is not None:
-        failure.partial = result
-        raise failure
+    if integ.failure is not None:
+        integ.failure.partial = result
+        raise integ.failure
     return result
-
-
-def _start_residual(cl: ClosedLoop, x0: np.ndarray) -> tuple[bool, float]:
-    """Whether the start is consistent (|c|, |c'| below CONSISTENT_TOL) and max |c(x0)|."""
-    s = cl.feedback.system
-    n = cl.model.n_coordinates
-    f = ca.Function("cons", [s.x, s.p], [s.c, ca.mtimes(ca.jacobian(s.c, s.x[:n]), s.x[n:])])
-    c, cd = (np.abs(np.array(v)).max() for v in f(x0, s.p_value))
-    return bool(c < CONSISTENT_TOL and cd < CONSISTENT_TOL), float(c)
-
-
-def _singularity_message(cl: ClosedLoop, x: np.ndarray, t: float, w: np.ndarray) -> str:
-    fb = cl.feedback
-    s = fb.system
-    f = ca.Function("m", [s.x, s.p], [fb.MB1])
-    cond_mb1 = float(np.linalg.cond(np.array(f(x, s.p_value))))
-    parts = [f"coupling matrix J M^-1 J^T condition number {cond_mb1:.3g}"]
-    if cl.controller is not None:
-        lin = cl.controller
-        g = ca.Function("d", [s.x, lin.w, s.p, fb.alpha, lin.kappa], [lin.D])
-        d = np.array(g(x, w, s.p_value, fb.alpha_value, lin.kappa_value))
-        parts.insert(0, f"decoupling matrix condition number {np.linalg.cond(d):.3g}")
-    return (f"near-singular configuration at t = {t:.6g} s: " + ", ".join(parts)
-            + " (the robot approaches a singularity; change the path or the start)")
-
-
-def _check_settings(method: str, rtol: float, atol: float, dt: float, sc: Scenario) -> None:
-    if method not in METHODS:
-        raise ScenarioError(f"--method {method!r}: choose one of {', '.join(METHODS)}")
-    for name, v in (("--rtol", rtol), ("--atol", atol)):
-        if not (isinstance(v, int | float) and math.isfinite(v) and 0 < v < 1):
-            raise ScenarioError(f"{name} {v!r}: must be a number in (0, 1)")
-    if rtol < 100 * np.finfo(float).eps:
-        raise ScenarioError(f"--rtol {rtol:g}: below 100 machine epsilons, the integrator "
-                            "cannot reach it")
-    if not (math.isfinite(dt) and 0 < dt <= sc.duration):
-        raise ScenarioError(f"--dt {dt!r}: must be in (0, duration = {sc.duration:g} s]")

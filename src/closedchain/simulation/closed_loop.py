@@ -1,0 +1,177 @@
+"""The compiled closed loop of any mechanism (paper eq. 25, with a controller of §3.5).
+
+``x1' = a + B r + B f u`` with ``u`` either the true inputs (simulation of the
+mechanism) or the output of the tracking law (control on N).  Everything the
+integrator and the samples need is generated once as CasADi functions of
+``(x, drive, p, alpha[, kappa])`` -- ``drive`` being the input vector or the
+reference vector ``w`` -- compiled to C and bound to the mechanism's
+parameters and the gains:
+
+* ``rhs``: the closed-loop vector field (the hot path);
+* ``outputs``: inputs, constraint forces ``x2 = r11 + f1 u``, residuals
+  ``c``, tracked outputs and the mechanism's declared outputs, in one vector
+  (``layout`` names its pieces);
+* ``health``: the smallest ``|det| / prod ||row||`` of the coupling matrix
+  ``M_B1`` and of the decoupling matrix: 0 where either is singular;
+* ``jac``: ``d rhs / dx`` for the implicit integrators.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from closedchain.descriptor.compile import compile_function
+from closedchain.feedback.coupling import CouplingFeedback
+from closedchain.feedback.linearization import IOLinearization, hadamard_ratio
+from closedchain.feedback.tracking import TrackingLaw
+
+#: matrices above this size get no |det| health measure (its expression grows as n!)
+HEALTH_MAX_ROWS = 6
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoop:
+    """The compiled closed loop of one mechanism and one input mode.
+
+    ``drive_size`` is the length of the second argument of the compiled
+    functions: the number of inputs, or of the reference vector ``w``.
+    """
+
+    mechanism: Any
+    feedback: CouplingFeedback
+    tracking: TrackingLaw | None
+    rhs: Callable[..., np.ndarray] = field(repr=False)
+    jac: Callable[..., np.ndarray] | None = field(repr=False)
+    outputs: Callable[..., np.ndarray] = field(repr=False)
+    health: Callable[..., np.ndarray] = field(repr=False)
+    layout: Mapping[str, int] = field(default_factory=dict)
+    declared: tuple[str, ...] = ()
+    build_time_s: float = 0.0
+    drive_size: int = 0
+    model: Any = None  # the producer's own model (the robot's RobotModel), if any
+
+    @property
+    def controller(self) -> IOLinearization | None:
+        """The I/O linearization on N, or None for simulation of the inputs."""
+        return None if self.tracking is None else self.tracking.linearization
+
+    @property
+    def n_out(self) -> Mapping[str, int]:
+        """Sizes of the pieces of the ``outputs`` vector, in order."""
+        return self.layout
+
+    def split_outputs(self, out: np.ndarray) -> dict[str, np.ndarray]:
+        """The pieces of an ``outputs`` array (one row per sample) by name."""
+        pieces, pos = {}, 0
+        for key, size in self.layout.items():
+            pieces[key] = out[:, pos : pos + size]
+            pos += size
+        return pieces
+
+
+def health_expr(feedback: CouplingFeedback, lin: IOLinearization | None) -> ca.SX:
+    """Scale-free singularity measure in [0, 1] of ``M_B1`` and of the decoupling matrix."""
+    mb1 = feedback.MB1
+    if mb1.shape[0] != mb1.shape[1]:  # a redundant closure: M_B1 M_B1^T is what is solved
+        mb1 = ca.mtimes(mb1, mb1.T)
+    parts = []
+    if mb1.shape[0] <= HEALTH_MAX_ROWS:
+        parts.append(hadamard_ratio(mb1))
+    if lin is not None and lin.D.shape[0] <= HEALTH_MAX_ROWS:
+        parts.append(hadamard_ratio(lin.D))
+    return ca.mmin(ca.vertcat(*parts)) if parts else ca.SX(1.0)
+
+
+def scalar_declared(mech: Any) -> tuple[str, ...]:
+    """The declared outputs sampled along a run: all but the model's matrices."""
+    skip = {"mass_matrix", "forcing", "constraint_jacobian", "input_matrix"}
+    return tuple(k for k, v in mech.declared_outputs.items()
+                 if k not in skip and v.shape[1] == 1)
+
+
+def build_closed_loop_of(
+    mech: Any,
+    feedback: CouplingFeedback,
+    tracking: TrackingLaw | None = None,
+    *,
+    declared: Sequence[str] | None = None,
+    jacobian: bool = False,
+    model: Any = None,
+) -> ClosedLoop:
+    """Generate and compile the closed loop of ``mech`` under ``feedback`` (and ``tracking``)."""
+    t0 = time.perf_counter()
+    s = feedback.system
+    x, p, alpha = s.x, s.p, feedback.alpha
+    if tracking is None:
+        lin = None
+        drive = ca.SX.sym("u", s.n_inputs)
+        u_expr = drive
+        ins = [x, drive, p, alpha]
+        fixed: dict[int, Any] = {2: s.p_value, 3: feedback.alpha_value}
+        tracked: list[ca.SX] = []
+    else:
+        lin = tracking.linearization
+        drive = lin.w
+        u_expr = lin.u
+        ins = [x, lin.w, p, alpha, lin.kappa]
+        fixed = {2: s.p_value, 3: feedback.alpha_value, 4: lin.kappa_value}
+        tracked = [_tracked_value(lin, u_expr)]
+    xdot = feedback.a_cl + ca.mtimes(feedback.B_cl, u_expr)
+    health = health_expr(feedback, lin)
+    forces = feedback.r11 + ca.mtimes(feedback.f1, u_expr)
+    names = tuple(scalar_declared(mech) if declared is None else declared)
+    declared_exprs = [mech.declared_outputs[k] for k in names]
+    outs = [u_expr, forces, s.c, *tracked, *declared_exprs, health]
+    layout = {"u": s.n_inputs, "F": s.n_fictitious, "c": s.n_constraints}
+    if tracked:
+        layout["y"] = tracked[0].numel()
+    for k, e in zip(names, declared_exprs, strict=True):
+        layout[k] = e.numel()
+    layout["health"] = 1
+    f_rhs = compile_function(ca.Function("cc_rhs", ins, [xdot]))
+    f_out = compile_function(ca.Function("cc_outputs", ins, [ca.vertcat(*outs)]))
+    f_health = compile_function(ca.Function("cc_health", ins, [health]))
+    f_jac = None
+    if jacobian:
+        f_jac = compile_function(ca.Function("cc_jac", ins, [ca.jacobian(xdot, x)])).bind(fixed)
+    return ClosedLoop(
+        mechanism=mech, feedback=feedback, tracking=tracking,
+        rhs=f_rhs.bind(fixed), jac=f_jac, outputs=f_out.bind(fixed),
+        health=f_health.bind(fixed), layout=layout, declared=names,
+        build_time_s=time.perf_counter() - t0, drive_size=int(drive.numel()), model=model,
+    )
+
+
+def _tracked_value(lin: IOLinearization, u_expr: ca.SX) -> ca.SX:
+    """The tracked outputs' values: ``h(x)``, or ``k^T u (+ offset)`` at relative degree 0."""
+    vals = []
+    for out, y in zip(lin.outputs, ca.vertsplit(lin.y), strict=True):
+        if out.feedthrough is not None:
+            vals.append(ca.mtimes(ca.DM(np.asarray(out.feedthrough, float)).T, u_expr))
+        elif out.row is not None:
+            row = ca.reshape(out.row, 1, out.row.numel())
+            off = out.offset if out.offset is not None else ca.SX(0)
+            vals.append(ca.mtimes(row, u_expr) + off)
+        else:
+            vals.append(y)
+    return ca.vertcat(*vals)
+
+
+def conditions(cl: ClosedLoop, x: np.ndarray, drive: np.ndarray) -> dict[str, float]:
+    """Condition numbers of the coupling matrix and of the decoupling matrix at a state."""
+    fb = cl.feedback
+    s = fb.system
+    f = ca.Function("m", [s.x, s.p], [fb.MB1])
+    out = {"coupling": float(np.linalg.cond(np.array(f(x, s.p_value))))}
+    lin = cl.controller
+    if lin is not None:
+        g = ca.Function("d", [s.x, lin.w, s.p, fb.alpha, lin.kappa], [lin.D])
+        d = np.array(g(x, drive, s.p_value, fb.alpha_value, lin.kappa_value))
+        out["decoupling"] = float(np.linalg.cond(d))
+    return out

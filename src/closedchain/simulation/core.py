@@ -1,0 +1,289 @@
+"""One simulation core for any mechanism (paper eq. 25 on the attractive manifold N).
+
+:func:`simulate_mechanism` is ``cc.simulate(mech, ...)`` (mechanism.md): the
+constraint dynamics algorithm at the start state, the coupling feedback with
+its poles, optionally the tracking law on N, the compiled closed loop, then
+segments (:mod:`~closedchain.simulation.segments`), integration
+(:mod:`~closedchain.simulation.integrate`), samples and the
+:class:`~closedchain.simulation.trajectory.Trajectory`.  The robot's
+scenarios (:mod:`closedchain.simulation.simulate`) are an adapter on the same
+parts.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from closedchain.cda.algorithm import ConstraintDynamicsResult, constraint_dynamics
+from closedchain.errors import ModelError, RankConditionError, ScenarioError
+from closedchain.feedback.coupling import CouplingFeedback, coupling_feedback
+from closedchain.feedback.tracking import Tracking, tracking_law
+from closedchain.simulation import segments as seg_mod
+from closedchain.simulation.closed_loop import ClosedLoop, build_closed_loop_of
+from closedchain.simulation.drive import ReferenceDrive, input_drive
+from closedchain.simulation.integrate import HEALTH_MIN, Integration, Progress, integrate
+from closedchain.simulation.trajectory import Trajectory
+
+METHODS = ("RK45", "DOP853", "Radau", "BDF", "LSODA")
+#: defaults: DOP853 at rtol 1e-9 / atol 1e-11 keeps the coupling errors on their
+#: analytic decay law to ~1e-8 relative and the residual at ~1e-12 m (robot.md).
+DEFAULT_METHOD = "DOP853"
+DEFAULT_RTOL = 1e-9
+DEFAULT_ATOL = 1e-11
+DEFAULT_DT = 1e-3
+DEFAULT_COUPLING_POLES = (-25.0, -25.0)
+#: most output samples a run may write (10 million rows is about 3 GB of CSV)
+MAX_SAMPLES = 10_000_000
+#: most right-hand-side evaluations a run may use before it stops (stiff or
+#: diverging dynamics; about a minute of integration at 10 us each)
+MAX_RHS_EVALUATIONS = 5_000_000
+#: a start is consistent when every restriction (c, c', ...) is below this
+CONSISTENT_TOL = 1e-10
+#: the residuals count as settled after this many time constants of the
+#: slowest coupling pole (0.5 s at -25: robot.md's "after the first 0.5 s")
+SETTLE_TIME_CONSTANTS = 12.5
+
+
+def check_settings(method: str, rtol: float, atol: float, dt: float, duration: float, *,
+                   cli: bool = True) -> None:
+    """The integrator settings, refused with a message in the caller's words."""
+    name = (lambda k: f"--{k}") if cli else (lambda k: f"{k}=")
+    if method not in METHODS:
+        raise ScenarioError(f"{name('method')}{'' if not cli else ' '}{method!r}: choose one "
+                            f"of {', '.join(METHODS)}")
+    for key, v in (("rtol", rtol), ("atol", atol)):
+        if not (isinstance(v, int | float) and math.isfinite(v) and 0 < v < 1):
+            raise ScenarioError(f"{name(key)}{'' if not cli else ' '}{v!r}: must be a number "
+                                "in (0, 1)")
+    if rtol < 100 * np.finfo(float).eps:
+        raise ScenarioError(f"{name('rtol')}{'' if not cli else ' '}{rtol:g}: below 100 "
+                            "machine epsilons, the integrator cannot reach it")
+    if not (isinstance(dt, int | float) and math.isfinite(dt) and 0 < dt <= duration):
+        raise ScenarioError(f"{name('dt')}{'' if not cli else ' '}{dt!r}: must be in "
+                            f"(0, duration = {duration:g} s]")
+
+
+def analyze_at(mech: Any, x0: np.ndarray, *, n_points: int = 6, spread: Any = 0.05,
+               seed: int = 0) -> ConstraintDynamicsResult:
+    """The constraint dynamics algorithm at (and around) a state, irregularities recorded."""
+    return constraint_dynamics(mech.system, x0, n_points=n_points, spread=spread, seed=seed,
+                               strict=False)
+
+
+def build_closed_loop_for(
+    mech: Any,
+    x0: np.ndarray,
+    *,
+    controller: Tracking | None = None,
+    coupling_poles: Sequence[float] = DEFAULT_COUPLING_POLES,
+    jacobian: bool = False,
+) -> ClosedLoop:
+    """Algorithm, feedback (and tracking law) at ``x0``, compiled: the closed loop of a run."""
+    t0 = time.perf_counter()
+    cda = analyze_at(mech, x0)
+    if not cda.regular:
+        first = cda.irregularities[0]
+        raise RankConditionError(
+            f"{mech.name}: the start state is not a regular point of the constraint "
+            f"dynamics algorithm: {first.message}", step=first.step, what=first.what,
+            rank=first.rank, expected=first.expected, point=first.point)
+    fb = coupling_feedback(cda, coupling_poles)
+    law = tracking_law(controller, mech, fb) if controller is not None else None
+    cl = build_closed_loop_of(mech, fb, law, jacobian=jacobian)
+    object.__setattr__(cl, "build_time_s", time.perf_counter() - t0)
+    return cl
+
+
+def start_residual(feedback: CouplingFeedback, x0: np.ndarray) -> tuple[bool, float]:
+    """Whether every restriction vanishes at ``x0`` (to CONSISTENT_TOL), and max |c(x0)|."""
+    cda = feedback.cda
+    s = feedback.system
+    f = ca.Function("cons", [s.x, s.p], [cda.phi, s.c])
+    phi, c = (np.abs(np.array(v)).ravel() for v in f(x0, s.p_value))
+    return bool(phi.max(initial=0.0) < CONSISTENT_TOL), float(c.max(initial=0.0))
+
+
+def settle_time(feedback: CouplingFeedback) -> float:
+    slowest = min((abs(p) for chain in feedback.poles for p in chain), default=25.0)
+    return SETTLE_TIME_CONSTANTS / slowest
+
+
+def sample_outputs(cl: ClosedLoop, t: np.ndarray, x: np.ndarray,
+                   drive: Callable[[float], np.ndarray]) -> np.ndarray:
+    """The ``outputs`` vector at every sample (inputs right-continuous at the sample times)."""
+    out = np.zeros((t.size, sum(cl.layout.values())))
+    for k in range(t.size):
+        out[k] = cl.outputs(x[k], drive(t[k]))
+    return out
+
+
+def reference_columns(cl: ClosedLoop, drive_values: Callable[[float], np.ndarray],
+                      t: np.ndarray) -> np.ndarray | None:
+    """``y_ref`` of every tracked output at every sample (from the reference vector)."""
+    law = cl.tracking
+    if law is None:
+        return None
+    pos, idx = 0, []
+    for rho in law.relative_degrees:
+        idx.append(pos)
+        pos += rho + 1
+    return np.array([drive_values(tk)[idx] for tk in t]).reshape(t.size, len(idx))
+
+
+def _check_closed_loop(cl: ClosedLoop, mech: Any, controller: Tracking | None) -> None:
+    if cl.mechanism is not mech:
+        raise ModelError("closed_loop= was built for another mechanism")
+    if (cl.tracking is None) != (controller is None):
+        raise ModelError("closed_loop= was built " + ("without" if cl.tracking is None else
+                         "with") + " a controller, this run is the other way round")
+
+
+def simulate_mechanism(
+    mech: Any,
+    duration: float | None = None,
+    q: Any = None,
+    u: Any = None,
+    *,
+    inputs: Any = None,
+    controller: Tracking | None = None,
+    coupling_poles: Sequence[float] | None = None,
+    method: str = DEFAULT_METHOD,
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+    dt: float = DEFAULT_DT,
+    breakpoints: Sequence[float] = (),
+    progress: bool = False,
+    closed_loop: ClosedLoop | None = None,
+    max_rhs_evaluations: int | None = None,
+) -> Trajectory:
+    """Simulate a mechanism on the attractive manifold N (mechanism.md, paper eq. 25).
+
+    Parameters
+    ----------
+    mech : Mechanism
+    duration : float
+        End time (s); the run starts at ``t = 0``.
+    q, u : sequence or mapping
+        Start coordinates and speeds (mechanism order, or by name); ``u``
+        defaults to zero.  An inconsistent start is pulled onto N by the
+        coupling poles.
+    inputs : mapping or sequence, optional
+        Constants or callables of ``t`` per input (default 0); not with a controller.
+    controller : Tracking, optional
+        The tracking law on N; it computes the inputs.
+    coupling_poles : sequence of float
+        Poles of every constraint residual (default ``-25, -25``).
+    method, rtol, atol, dt
+        The :func:`scipy.integrate.solve_ivp` method, its tolerances, and the
+        output sample period.
+    breakpoints : sequence of float
+        Times where an input is not smooth: the run is integrated piecewise.
+    closed_loop : ClosedLoop, optional
+        One built before for this mechanism and controller (``build_time_s`` 0).
+
+    Raises
+    ------
+    ModelError, ScenarioError
+        Bad arguments, before any integration.
+    RankConditionError
+        The start state is not a regular point of the algorithm.
+    SimulationError
+        The run had to stop; ``partial`` holds the trajectory so far.
+    """
+    if duration is None:
+        raise ScenarioError(f"simulate({mech.name}): give duration= (s)")
+    try:
+        duration = float(duration)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"duration={duration!r}: must be a number of seconds") from None
+    if not (math.isfinite(duration) and duration > 0):
+        raise ScenarioError(f"duration={duration!r}: must be a positive number of seconds")
+    check_settings(method, rtol, atol, dt, duration, cli=False)
+    if seg_mod.n_samples(duration, dt) > MAX_SAMPLES:
+        raise ScenarioError(f"duration {duration:g} s at dt={dt:g} gives more than "
+                            f"{MAX_SAMPLES:.0e} samples: increase dt or shorten the run")
+    if controller is not None and inputs is not None:
+        raise ScenarioError("give inputs= or controller=, not both: the controller computes "
+                            "the inputs")
+    if controller is not None and not isinstance(controller, Tracking):
+        raise ScenarioError(f"controller= must be a closedchain.Tracking, got "
+                            f"{type(controller).__name__}")
+    x0 = mech.state(q, u)
+    drive_in = input_drive(mech, inputs) if controller is None else None
+    t_b = time.perf_counter()
+    if closed_loop is None:
+        poles = DEFAULT_COUPLING_POLES if coupling_poles is None else tuple(coupling_poles)
+        cl = build_closed_loop_for(mech, x0, controller=controller, coupling_poles=poles,
+                                   jacobian=method in ("Radau", "BDF", "LSODA"))
+        build_time = mech.build_time_s + (time.perf_counter() - t_b)
+    else:
+        _check_closed_loop(closed_loop, mech, controller)
+        cl, build_time = closed_loop, 0.0
+    drive = ReferenceDrive(cl.tracking) if cl.tracking is not None else drive_in
+    breaks = [*breakpoints, *(controller.all_breakpoints() if controller else ())]
+    segs = seg_mod.segments(duration, dt, breaks)
+    prog = Progress(progress, duration)
+    max_rhs = MAX_RHS_EVALUATIONS if max_rhs_evaluations is None else int(max_rhs_evaluations)
+    integ = integrate(cl, segs, x0, drive, method=method, rtol=rtol, atol=atol,
+                      max_rhs=max_rhs, progress=prog)
+    prog.close()
+    traj = _trajectory(mech, cl, integ, x0, drive, segs, build_time, {
+        "method": method, "rtol": rtol, "atol": atol, "dt": dt, "duration": duration,
+        "breakpoints": [0.0] + [s.tb for s in segs], "health_min": HEALTH_MIN,
+    }, driven=controller is not None or _driven(drive_in))
+    if integ.failure is not None:
+        integ.failure.partial = traj
+        raise integ.failure
+    return traj
+
+
+def _driven(drive: Any) -> bool:
+    if drive is None:
+        return True
+    const = getattr(drive, "value", None)
+    return const is None or bool(np.any(const))
+
+
+def _trajectory(mech: Any, cl: ClosedLoop, integ: Integration, x0: np.ndarray,
+                drive: Callable[[float], np.ndarray], segs: list[seg_mod.Segment],
+                build_time: float, settings: dict[str, Any], *, driven: bool) -> Trajectory:
+    n_state = x0.size
+    tt, xx = integ.samples(n_state)
+    out = sample_outputs(cl, tt, xx, drive)
+    pieces = cl.split_outputs(out)
+    refs = reference_columns(cl, drive, tt)
+    fb = cl.feedback
+    cda = fb.cda
+    consistent, c0 = start_residual(fb, x0)
+    settings = {**settings,
+                "coupling_poles": [list(pl) for pl in fb.poles],
+                "tracking_poles": ([list(pl) for pl in cl.controller.poles]
+                                   if cl.controller else None),
+                "relative_degrees": (list(cl.controller.relative_degrees)
+                                     if cl.controller else None),
+                "manifold_dim": cda.manifold_dim, "dof": cda.dof,
+                "n_redundant_constraints": cda.n_redundant_constraints,
+                "constraint_forces_unique": cda.constraint_forces_unique}
+    stats = {
+        "wall_time_s": integ.wall,
+        "build_time_s": build_time,
+        "n_rhs_evaluations": int(integ.nfev),
+        "n_jacobian_evaluations": int(integ.njev),
+        "n_lu_decompositions": int(integ.nlu),
+        "us_per_rhs_evaluation": 1e6 * integ.wall / max(integ.nfev, 1),
+    }
+    return Trajectory(
+        mechanism=mech, t=tt, x=xx, inputs=pieces["u"], constraint_forces=pieces["F"],
+        residuals=pieces["c"], health=pieces["health"][:, 0],
+        outputs=pieces.get("y"), references=refs,
+        output_names=cl.tracking.names if cl.tracking is not None else (),
+        declared={k: pieces[k] for k in cl.declared}, settings=settings, stats=stats,
+        consistent_start=consistent, initial_residual=c0, settle_time_s=settle_time(fb),
+        driven=driven, error=str(integ.failure) if integ.failure else None,
+    )

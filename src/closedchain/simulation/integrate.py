@@ -1,0 +1,201 @@
+"""Integrating the closed loop segment by segment (:func:`scipy.integrate.solve_ivp`).
+
+One segment is one ``solve_ivp`` call from the state where the previous one
+ended.  A terminal event watches the health of the coupling and decoupling
+matrices (a near-singular configuration stops the run with the time and the
+condition numbers); a non-finite right-hand side, an integrator failure and
+the evaluation cap stop it too.  Whatever stops a run, the samples integrated
+so far are kept.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from closedchain.errors import SimulationError
+from closedchain.simulation.closed_loop import ClosedLoop, conditions
+from closedchain.simulation.segments import Segment
+
+#: the run stops when |det D| / prod ||D_i|| of the decoupling matrix, or of
+#: M_B1 (the coupling matrix J M^-1 J^T), falls below this (near-singular).
+HEALTH_MIN = 1e-6
+
+
+class _NonFinite(ArithmeticError):
+    def __init__(self, t: float) -> None:
+        super().__init__(t)
+        self.t = t
+
+
+class Progress:
+    """A progress bar over simulated time (tqdm, shown after one second)."""
+
+    def __init__(self, enabled: bool, total: float) -> None:
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=round(total, 6), unit="s", delay=1.0, leave=False,
+                            bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s simulated "
+                            "[{elapsed}<{remaining}]")
+        self.last = 0.0
+
+    def update(self, t: float) -> None:
+        if self.bar is not None and t > self.last:
+            self.bar.update(round(t - self.last, 6))
+            self.last = t
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+@dataclass
+class Integration:
+    """What integrating all segments produced (samples, statistics, why it stopped)."""
+
+    t: list[np.ndarray] = field(default_factory=list)
+    x: list[np.ndarray] = field(default_factory=list)
+    nfev: int = 0
+    njev: int = 0
+    nlu: int = 0
+    wall: float = 0.0
+    failure: SimulationError | None = None
+
+    def samples(self, n_state: int) -> tuple[np.ndarray, np.ndarray]:
+        tt = np.concatenate(self.t) if self.t else np.zeros(0)
+        xx = np.vstack(self.x) if self.x else np.zeros((0, n_state))
+        return tt, xx
+
+
+def singularity_message(cl: ClosedLoop, x: np.ndarray, t: float, drive: np.ndarray,
+                        subject: str = "mechanism") -> str:
+    cond = conditions(cl, x, drive)
+    parts = [f"coupling matrix J M^-1 J^T condition number {cond['coupling']:.3g}"]
+    if "decoupling" in cond:
+        parts.insert(0, f"decoupling matrix condition number {cond['decoupling']:.3g}")
+    return (f"near-singular configuration at t = {t:.6g} s: " + ", ".join(parts)
+            + f" (the {subject} approaches a singularity; change the path or the start)")
+
+
+class _Counter:
+    def __init__(self, cap: int, progress: Progress) -> None:
+        self.n = 0
+        self.cap = cap
+        self.capped = False
+        self.mark: float | None = None
+        self.progress = progress
+
+
+def _segment_functions(cl: ClosedLoop, seg: Segment, drive_at: Callable[[float], np.ndarray],
+                       count: _Counter) -> tuple[Any, Any, Any]:
+    rhs_f, jac_f, health_f = cl.rhs, cl.jac, cl.health
+    inside = seg.inside
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        count.n += 1
+        if count.n & 255 == 0:
+            count.progress.update(t)
+        v = rhs_f(x, drive_at(inside(t)))
+        if not math.isfinite(v.sum()):  # else scipy's step loop may never end
+            raise _NonFinite(t)
+        if count.n > count.cap:
+            count.capped = True  # the event below ends the segment at the last step
+        return v
+
+    def event(t: float, x: np.ndarray) -> float:  # terminal: a near-singular matrix
+        if count.capped:  # a sign change just before this step's end: stop there
+            if count.mark is None:
+                count.mark = t - 1e-14 * (1.0 + abs(t))
+            return count.mark - t
+        return health_f(x, drive_at(inside(t)))[0] - HEALTH_MIN
+
+    event.terminal = True  # type: ignore[attr-defined]
+    jac = None
+    if jac_f is not None:
+        n = cl.feedback.system.state_dim
+
+        def jac(t: float, x: np.ndarray) -> np.ndarray:
+            return jac_f(x, drive_at(inside(t))).reshape(n, n, order="F")
+
+    return rhs, event, jac
+
+
+def integrate(
+    cl: ClosedLoop,
+    segs: list[Segment],
+    x0: np.ndarray,
+    drive_at: Callable[[float], np.ndarray],
+    *,
+    method: str,
+    rtol: float,
+    atol: float,
+    max_rhs: int,
+    progress: Progress,
+    subject: str = "mechanism",
+) -> Integration:
+    """Integrate every segment in turn; stop (keeping the samples so far) on a failure."""
+    res = Integration()
+    count = _Counter(max_rhs, progress)
+    x = np.array(x0, float)
+    for seg in segs:
+        rhs, event, jac = _segment_functions(cl, seg, drive_at, count)
+        if event(seg.ta, x) < 0:  # events only see sign changes: check the segment's start
+            res.failure = SimulationError(singularity_message(
+                cl, x, seg.ta, drive_at(seg.inside(seg.ta)), subject), t=seg.ta)
+            break
+        kw: dict[str, Any] = {"rtol": rtol, "atol": atol, "events": event}
+        if jac is not None:
+            kw["jac"] = jac
+        tw = time.perf_counter()
+        try:
+            sol = solve_ivp(rhs, (seg.ta, seg.tb), x, method=method, t_eval=seg.t_eval, **kw)
+        except _NonFinite as exc:
+            res.wall += time.perf_counter() - tw
+            res.failure = SimulationError(
+                f"the right-hand side became non-finite at t = {exc.t:.6g} s (a singular "
+                "configuration or a diverging state); results up to t = "
+                f"{seg.ta:.6g} s are kept", t=exc.t)
+            break
+        res.wall += time.perf_counter() - tw
+        res.nfev += sol.nfev
+        res.njev += sol.njev
+        res.nlu += sol.nlu
+        keep = min(sol.t.size, seg.t_keep.size)
+        res.t.append(sol.t[:keep])
+        res.x.append(sol.y[:, :keep].T)
+        failure = _stop_reason(cl, sol, seg, count, drive_at, method, subject)
+        if failure is not None:
+            res.failure = failure
+            break
+        x = sol.y[:, -1].copy()
+    return res
+
+
+def _stop_reason(cl: ClosedLoop, sol: Any, seg: Segment, count: _Counter,
+                 drive_at: Callable[[float], np.ndarray], method: str,
+                 subject: str) -> SimulationError | None:
+    if count.capped:
+        te = float(sol.t_events[0][0]) if sol.t_events[0].size else float(sol.t[-1])
+        return SimulationError(
+            f"stopped at t = {te:.6g} s after {count.cap} right-hand-side evaluations "
+            "(very fast or stiff dynamics, e.g. huge torques): try --method Radau, a "
+            "looser --rtol, or a shorter duration; the results so far are kept", t=te)
+    if sol.status == 1 and sol.t_events[0].size:
+        te = float(sol.t_events[0][0])
+        msg = singularity_message(cl, sol.y_events[0][0], te, drive_at(seg.inside(te)),
+                                  subject)
+        return SimulationError(msg, t=te)
+    if sol.status < 0:
+        t_fail = float(sol.t[-1]) if sol.t.size else seg.ta
+        return SimulationError(
+            f"the integrator {method} failed at t = {t_fail:.6g} s: {sol.message} (try a "
+            "smaller --rtol/--atol or --method Radau)", t=t_fail)
+    return None
