@@ -8,6 +8,12 @@ admissible states and a feedback that makes N invariant and attractive.
 
 Public API (imported lazily, so ``import closedchain`` is cheap)::
 
+    closedchain.Mechanism.from_system(system, inputs, constants) -> Mechanism
+    closedchain.robot_mechanism(params) -> Mechanism
+    closedchain.analyze(mech, q, u) -> AnalysisReport
+    closedchain.consistent_state(mech, q, u, keep=[...]) -> (q, u)
+    closedchain.simulate(mech, duration=..., q=..., u=..., inputs=..., controller=...)
+    closedchain.Tracking(outputs=[...], reference=..., poles=...)
     closedchain.simulate(scenario, params, method=..., rtol=..., atol=..., dt=...)
     closedchain.analyze_robot(params) -> (model, cda_result, coupling_feedback)
     closedchain.build_robot(params) -> RobotModel
@@ -27,6 +33,14 @@ __version__ = "0.1.0"
 
 _API = {
     "simulate": "closedchain.simulation.simulate",
+    "Mechanism": "closedchain.mechanics.mechanism",
+    "robot_mechanism": "closedchain.model.robot",
+    "analyze": "closedchain.analysis",
+    "AnalysisReport": "closedchain.analysis",
+    "consistent_state": "closedchain.mechanics.consistent",
+    "Tracking": "closedchain.feedback.tracking",
+    "Trajectory": "closedchain.simulation.trajectory",
+    "simulate_mechanism": "closedchain.simulation.core",
     "build_closed_loop": "closedchain.simulation.simulate",
     "SimulationResult": "closedchain.simulation.results",
     "analyze_robot": "closedchain.analysis",

@@ -135,6 +135,7 @@ class ConstraintDynamicsResult:
     irregularities: tuple[Irregularity, ...] = ()
     x0: np.ndarray | None = field(default=None, repr=False)
     speed_dependent: tuple[bool, ...] = ()
+    on_points: np.ndarray | None = field(default=None, repr=False)  # the points on N
 
     @property
     def n_restrictions(self) -> int:
@@ -192,8 +193,12 @@ class ConstraintDynamicsResult:
 
     @property
     def free_inputs(self) -> int:
-        """``dim ker M_B^{k*}``: the number of independent inputs on N (eq. 23)."""
-        return self.system.B.shape[1] - len(self.top_rows)
+        """``dim ker M_B^{k*}``: the number of independent inputs on N (eq. 23).
+
+        A redundant closure's forces along ``ker G^T`` (self-stress that does no
+        work) are not inputs: they are not counted.
+        """
+        return self.system.B.shape[1] - len(self.top_rows) - len(self.redundant)
 
     def report(self) -> dict[str, Any]:
         """The ``analyze`` JSON report (robot.md output contract, plus redundancy)."""
@@ -645,6 +650,7 @@ def constraint_dynamics(
                 n_points=len(d.pts), points=np.array(pts), redundant=redundant,
                 irregularities=tuple(ck.irregular), x0=x0,
                 speed_dependent=_speed_dependent(s, restrictions, d.pts),
+                on_points=np.array(d.on),
             )
         new_names = []
         for i in chosen:

@@ -107,6 +107,14 @@ class CouplingFeedback:
     a_cl: ca.SX = field(repr=False)
     B_cl: ca.SX = field(repr=False)
     MB1: ca.SX = field(repr=False)  # the chain tops' fictitious-input block (J M^-1 J^T)
+    #: redundant closures: the smallest pivot ratio of the run-time selection of the
+    #: independent chain tops (closedchain.feedback.redundant); None otherwise
+    selection_health: ca.SX | None = field(default=None, repr=False)
+
+    @property
+    def redundant(self) -> bool:
+        """Whether the constraint forces are the minimum-norm ones of a redundant closure."""
+        return self.selection_health is not None
 
     @property
     def system(self):
@@ -155,11 +163,11 @@ def coupling_feedback(
         ``c'' + 50 c' + 625 c = 0``, robot.md) or all of them, chain after chain
         (eight for the default robot).
 
-    For a redundant closure (``cda.n_redundant_constraints > 0``) ``M_B1`` has
-    fewer rows than there are constraint forces; the forces are then the
-    minimum-norm solution ``M_B1^T (M_B1 M_B1^T)^-1 (...)``.  Every other
-    solution differs from it by forces ``G^T dlambda = 0`` that do no work and
-    leave the motion unchanged (the structure is statically indeterminate).
+    For a redundant closure (``cda.n_redundant_constraints > 0``) every closure
+    keeps its chain and the independent chain tops are chosen at run time; the
+    forces are the minimum-norm solution (:mod:`closedchain.feedback.redundant`).
+    Every other solution differs from it by forces with ``G^T dlambda = 0`` that
+    do no work and leave the motion unchanged (statically indeterminate).
 
     Raises
     ------
@@ -196,8 +204,9 @@ def coupling_feedback(
             "inputs (paper §3.3)", step=cda.k_star, what="rows of M_B",
         )
     pc = s.n_fictitious
-    redundant = len(tops) < pc and cda.n_redundant_constraints > 0
-    if len(tops) != pc and not redundant:
+    if cda.n_redundant_constraints > 0:
+        return _redundant(cda, poles, chains)
+    if len(tops) != pc:
         raise RankConditionError(
             f"r_k* = {len(tops)} independent rows but {pc} fictitious inputs: M_B1 is not "
             "square, the original dynamics cannot be recovered on N (paper §3.4)",
@@ -210,11 +219,11 @@ def coupling_feedback(
     check = ca.Function("mb1", [s.x, s.p], [mb1])
     for pt in cda.points:
         rk = _rank(np.array(check(pt, s.p_value)), cda.rank_tol)
-        if rk != len(tops):
+        if rk != pc:
             raise RankConditionError(
                 f"M_B1 (the fictitious inputs' columns of M_B^{cda.k_star}) is singular: "
-                f"rank {rk} < {len(tops)} at x = {_fmt_point(pt)} (paper §3.4)",
-                step=cda.k_star, what="rank M_B1", rank=rk, expected=len(tops), point=pt,
+                f"rank {rk} < {pc} at x = {_fmt_point(pt)} (paper §3.4)",
+                step=cda.k_star, what="rank M_B1", rank=rk, expected=pc, point=pt,
             )
     # attraction: v_top = -sum_l alpha_l phi_l over each chain (eq. 24)
     chain_poles = _split_poles(poles, [len(ch) for ch in chains], "coupling")
@@ -228,11 +237,7 @@ def coupling_feedback(
         v.append(-ca.sum1(ca.vertcat(*terms)))
         pos += len(ch)
     v = ca.vertcat(*v)
-    rhs = ca.horzcat(v - ma, -mb2)
-    if redundant:  # statically indeterminate: the minimum-norm forces M_B1^T (M_B1 M_B1^T)^-1
-        sol = ca.mtimes(mb1.T, ca.solve(ca.mtimes(mb1, mb1.T), rhs))
-    else:
-        sol = ca.solve(mb1, rhs)
+    sol = ca.solve(mb1, ca.horzcat(v - ma, -mb2))
     r11 = sol[:, 0]
     f1 = sol[:, 1:]
     a_cl = s.a + ca.mtimes(s.A12, r11)
@@ -248,4 +253,22 @@ def coupling_feedback(
         a_cl=a_cl,
         B_cl=b_cl,
         MB1=mb1,
+    )
+
+
+def _redundant(cda: ConstraintDynamicsResult, poles: Sequence[float],
+               chains: list[tuple[int, ...]]) -> CouplingFeedback:
+    """Minimum-norm forces with the independent chain tops chosen at run time."""
+    from closedchain.feedback.redundant import all_chains, redundant_feedback
+
+    s = cda.system
+    every = all_chains(cda)
+    chain_poles = _split_poles(poles, [len(ch) for ch in every], "coupling")
+    parts = redundant_feedback(cda, chain_poles, every)
+    a_cl = s.a + ca.mtimes(s.A12, parts["r11"])
+    b_cl = ca.mtimes(s.A12, parts["f1"]) + s.B1
+    return CouplingFeedback(
+        cda=cda, chains=tuple(chains), poles=tuple(chain_poles), alpha=parts["alpha"],
+        alpha_value=parts["alpha_value"], r11=parts["r11"], f1=parts["f1"], a_cl=a_cl,
+        B_cl=b_cl, MB1=parts["MB1"], selection_health=parts["health"],
     )

@@ -198,21 +198,39 @@ def _collect(spec: _Spec, me: Any) -> None:
     ing += [("q", sp.Matrix(spec.q)), ("u", sp.Matrix(spec.u)), ("kdes", sp.Matrix(spec.kdes)),
             ("hol", sp.Matrix(spec.hol)), ("nonhol", sp.Matrix(spec.nonhol)),
             ("inputs", sp.Matrix(spec.inputs))]
+    moving = []
     for b in spec.bodies:
+        v = _in_frame(b.masscenter.vel(N), N)
+        w = _in_frame(b.frame.ang_vel_in(N), N) if isinstance(b, me.RigidBody) else None
+        if v == sp.zeros(3, 1) and (w is None or w == sp.zeros(3, 1)) and \
+                sp.sympify(b.potential_energy) == 0:
+            continue  # a fixed body (the ground): its mass and inertia do nothing
+        moving.append(b)
         ing.append((f"body {b.name} mass", sp.sympify(b.mass)))
-        ing.append((f"body {b.name} v", _in_frame(b.masscenter.vel(N), N)))
-        if isinstance(b, me.RigidBody):
-            ing.append((f"body {b.name} w", _in_frame(b.frame.ang_vel_in(N), N)))
+        ing.append((f"body {b.name} v", v))
+        if w is not None:
+            ing.append((f"body {b.name} w", w))
             ing.append((f"body {b.name} I", b.central_inertia.to_matrix(N)))
         ing.append((f"body {b.name} V", sp.sympify(b.potential_energy)))
-    for k, ld in enumerate(spec.loads):
+    spec.bodies = moving
+    acting = []
+    for ld in spec.loads:
+        k = len(acting)
         if isinstance(ld, me.Force):
+            v = _in_frame(ld.point.vel(N), N)
+            if v == sp.zeros(3, 1):
+                continue  # applied at a fixed point: does no work, enters nothing
             ing.append((f"load {k} force", _in_frame(ld.force, N)))
-            ing.append((f"load {k} v", _in_frame(ld.point.vel(N), N)))
+            ing.append((f"load {k} v", v))
             ing.append((f"load {k} r", _in_frame(ld.point.pos_from(origin), N)))
         else:
+            w = _in_frame(ld.frame.ang_vel_in(N), N)
+            if w == sp.zeros(3, 1):
+                continue
             ing.append((f"load {k} torque", _in_frame(ld.torque, N)))
-            ing.append((f"load {k} w", _in_frame(ld.frame.ang_vel_in(N), N)))
+            ing.append((f"load {k} w", w))
+        acting.append(ld)
+    spec.loads = acting
     _drawing(spec, me)
 
 

@@ -86,6 +86,7 @@ class Mechanism:
     symbol_table: Callable[[], SymbolTable] | None = field(default=None, repr=False)
     drawing: Mapping[str, Any] = field(default_factory=dict, repr=False)
     producer: Any = field(default=None, repr=False)
+    default_state: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         s = self.system

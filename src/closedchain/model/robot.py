@@ -274,5 +274,12 @@ def robot_mechanism(params: RobotParameters | None = None) -> Mechanism:
         parameters={f"{k}_{i + 1}": float(v) for i, row in
                     enumerate(params.vector().reshape(n, N_ARM_PARAMS))
                     for k, v in zip(ARM_PARAMETER_NAMES, row, strict=True)},
-        symbol_table=table, producer=model,
+        symbol_table=table, producer=model, default_state=_home_state(params),
     )
+
+
+def _home_state(params: RobotParameters) -> np.ndarray:
+    from closedchain.model.kinematics import inverse_kinematics
+
+    q = inverse_kinematics(params.arms, params.home_position, where=" (home position)")
+    return np.r_[q, np.zeros_like(q)]

@@ -78,10 +78,10 @@ class ClosedLoop:
 def health_expr(feedback: CouplingFeedback, lin: IOLinearization | None) -> ca.SX:
     """Scale-free singularity measure in [0, 1] of ``M_B1`` and of the decoupling matrix."""
     mb1 = feedback.MB1
-    if mb1.shape[0] != mb1.shape[1]:  # a redundant closure: M_B1 M_B1^T is what is solved
-        mb1 = ca.mtimes(mb1, mb1.T)
     parts = []
-    if mb1.shape[0] <= HEALTH_MAX_ROWS:
+    if feedback.selection_health is not None:  # redundant: the run-time pivots' health
+        parts.append(feedback.selection_health)
+    elif mb1.shape[0] <= HEALTH_MAX_ROWS:
         parts.append(hadamard_ratio(mb1))
     if lin is not None and lin.D.shape[0] <= HEALTH_MAX_ROWS:
         parts.append(hadamard_ratio(lin.D))
@@ -168,7 +168,10 @@ def conditions(cl: ClosedLoop, x: np.ndarray, drive: np.ndarray) -> dict[str, fl
     fb = cl.feedback
     s = fb.system
     f = ca.Function("m", [s.x, s.p], [fb.MB1])
-    out = {"coupling": float(np.linalg.cond(np.array(f(x, s.p_value))))}
+    sv = np.linalg.svd(np.array(f(x, s.p_value)), compute_uv=False)
+    rank = sv.size - fb.cda.n_redundant_constraints  # redundant: the independent part
+    out = {"coupling": float(sv[0] / sv[rank - 1]) if rank > 0 and sv[rank - 1] > 0
+           else float("inf")}
     lin = cl.controller
     if lin is not None:
         g = ca.Function("d", [s.x, lin.w, s.p, fb.alpha, lin.kappa], [lin.D])
