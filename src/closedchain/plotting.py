@@ -5,6 +5,11 @@
 * figure 4 (``fig4_coupling_errors.png``): ``(r3e - r1e)·ex`` and ``·ey`` over time;
 * figure 5 (``fig5_joint_forces.png``): the joint force on arm 1 over time;
 * ``torques.png`` and ``tracking_error.png``.
+
+Any mechanism's run (:func:`plot_mechanism`): ``states.png`` (coordinates and
+speeds), ``constraints.png`` (|residuals| on a log scale and the constraint
+forces), ``tracking.png`` (outputs against references) and ``sketch.png``
+(the stick figure of the declared points at several instants).
 """
 
 from __future__ import annotations
@@ -139,13 +144,106 @@ def fig_tracking(result: Any):
 
 def plot_all(result: Any, out_dir: str | Path | None = None, *, dpi: int = 120) -> dict[str, Any]:
     """All figures; written as PNG into ``out_dir`` when given (atomically)."""
-    from closedchain.cache import write_atomic
-
-    plt = _plt()
     figs = {"fig3_robot": fig_robot(result), "fig4_coupling_errors": fig_coupling(result),
             "fig5_joint_forces": fig_forces(result), "torques": fig_torques(result)}
     if result.reference is not None:
         figs["tracking_error"] = fig_tracking(result)
+    return _write(figs, out_dir, dpi)
+
+
+# ------------------------------------------------------------------ any mechanism
+def _lines(ax: Any, t: np.ndarray, data: np.ndarray, names: Any, ylabel: str,
+           log: bool = False) -> None:
+    for k, name in enumerate(names):
+        y = np.abs(data[:, k]) if log else data[:, k]
+        if log:
+            ax.semilogy(t, np.maximum(y, 1e-17), lw=1.0, label=name)
+        else:
+            ax.plot(t, y, lw=1.0, label=name)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3, which="both")
+    if 0 < len(names) <= 12:
+        ax.legend(fontsize=7, ncol=2)
+
+
+def fig_states(traj: Any):
+    plt = _plt()
+    m = traj.mechanism
+    fig, (a, b) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    _lines(a, traj.t, traj.q, m.coordinates, "coordinates")
+    _lines(b, traj.t, traj.u, m.speeds, "speeds")
+    a.set_title(m.name)
+    return fig
+
+
+def fig_constraints(traj: Any):
+    plt = _plt()
+    m = traj.mechanism
+    fig, (a, b) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    _lines(a, traj.t, traj.residuals, m.constraints, "|residual| c", log=True)
+    _lines(b, traj.t, traj.constraint_forces, [f"lambda_{c}" for c in m.constraints],
+           "constraint forces")
+    if not traj.settings.get("constraint_forces_unique", True):
+        b.set_title("minimum-norm forces (redundant closure: not unique)", fontsize=9)
+    return fig
+
+
+def fig_outputs(traj: Any):
+    plt = _plt()
+    fig, (a, b) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for k, name in enumerate(traj.output_names):
+        line, = a.plot(traj.t, traj.outputs[:, k], lw=1.2, label=name)
+        a.plot(traj.t, traj.references[:, k], "--", lw=1.0, color=line.get_color())
+    a.set_ylabel("outputs (solid), references (dashed)")
+    a.grid(alpha=0.3)
+    a.legend(fontsize=7)
+    _lines(b, traj.t, traj.tracking_error, traj.output_names, "|tracking error|", log=True)
+    return fig
+
+
+def fig_sketch(traj: Any, instants: int = 6):
+    """The stick figure of the declared points, projected on the plane of largest extent."""
+    plt = _plt()
+    m = traj.mechanism
+    pts = traj.declared["points"].reshape(traj.t.size, -1, 3)
+    spread = pts.reshape(-1, 3).std(axis=0)
+    ax_i, ax_j = sorted(np.argsort(spread)[-2:])
+    fig, ax = plt.subplots(figsize=(6, 6))
+    cmap = plt.get_cmap("viridis")
+    ks = np.linspace(0, traj.t.size - 1, instants).astype(int)
+    for n, k in enumerate(ks):
+        c = cmap(n / max(len(ks) - 1, 1))
+        for a, b in m.drawing.get("segments", ()):
+            ax.plot(pts[k, [a, b], ax_i], pts[k, [a, b], ax_j], "-", color=c, lw=1.5)
+        ax.plot(pts[k, :, ax_i], pts[k, :, ax_j], "o", color=c, ms=3,
+                label=f"t = {traj.t[k]:.2f} s")
+    axes = "xyz"
+    ax.set_xlabel(f"{axes[ax_i]} (m)")
+    ax.set_ylabel(f"{axes[ax_j]} (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"{m.name}: stick figure (joint points and mass centres)")
+    return fig
+
+
+def plot_mechanism(traj: Any, out_dir: str | Path | None = None, *, dpi: int = 110
+                   ) -> dict[str, Any]:
+    """The figures of any mechanism's run; PNG files in ``out_dir`` when given."""
+    figs = {"states": fig_states(traj), "constraints": fig_constraints(traj)}
+    if traj.outputs is not None:
+        figs["tracking"] = fig_outputs(traj)
+    points = traj.declared.get("points")
+    if points is not None and points.shape[1] >= 3 and traj.t.size:
+        figs["sketch"] = fig_sketch(traj)
+    return _write(figs, out_dir, dpi)
+
+
+def _write(figs: dict[str, Any], out_dir: str | Path | None, dpi: int) -> dict[str, Any]:
+    from closedchain.cache import write_atomic
+
+    plt = _plt()
     paths = {}
     if out_dir is not None:
         import io
