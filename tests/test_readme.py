@@ -55,3 +55,25 @@ def test_readme_python_example_runs(tmp_path, monkeypatch):
     assert namespace["cda"].manifold_dim == 4
     np.testing.assert_allclose(result.tau.sum(axis=1), np.where(result.t >= 2.0, -10.0, 0.0),
                                atol=1e-9)
+
+
+def test_readme_own_mechanism_example_runs_and_closes_the_loop(tmp_path, monkeypatch):
+    """The README's four-bar, run as written: at most 30 lines, and its residual columns
+    are the loop closure computed here in numpy from the q columns."""
+    block = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)[1]
+    assert len(block.strip().splitlines()) <= 30
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - our own docs
+    run = namespace["run"]
+    assert run.summary()["energy_drift_rel"] is None  # a torque acts
+    q = run.q
+    th = np.cumsum(q, axis=1)  # relative angles -> absolute angles of links 2..4
+    lengths = (0.3, 0.7, 0.6)
+    x = 0.8 + sum(ln * np.cos(th[:, k]) for k, ln in enumerate(lengths))
+    y = sum(ln * np.sin(th[:, k]) for k, ln in enumerate(lengths))
+    np.testing.assert_allclose(run.residuals, np.c_[x, y], atol=1e-13)
+    assert np.max(np.abs(run.residuals)) < 1e-7  # consistent start, attractive N
+    header = (tmp_path / "out/four_bar/trajectory.csv").read_text().splitlines()[0].split(",")
+    assert header[:8] == ["t", "q1", "q2", "q3", "u1", "u2", "u3", "T"]
+    assert {"lambda_h1", "lambda_h2", "c_h1", "c_h2", "energy"} <= set(header)

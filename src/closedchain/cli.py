@@ -137,6 +137,10 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     from closedchain.analysis import analyze_robot
     from closedchain.errors import RankConditionError
 
+    if args.example and args.model:
+        raise ClosedChainError("analyze: give --example or --model, not both")
+    if args.example or args.model:
+        return _analyze_mechanism(args)
     params = _params(args.params)
     try:
         _, cda, fb = analyze_robot(params)
@@ -159,14 +163,34 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _analyze_mechanism(args: argparse.Namespace) -> int:
+    from closedchain.errors import RankConditionError
+    from closedchain.mechanics.cli_support import analyze_mechanism_command
+
+    rep = analyze_mechanism_command(args)
+    if args.format == "json":
+        print(json.dumps(rep.to_dict(), indent=2))
+    else:
+        print(rep.text())
+    if not rep.regular:  # the report says where; the exit status says it failed
+        first = rep.cda.irregularities[0].message if rep.cda is not None else str(rep.error)
+        raise RankConditionError(f"not a regular point of the constraint dynamics algorithm: "
+                                 f"{first}")
+    return 0
+
+
 # ------------------------------------------------------------------ parser
 EPILOG = {
     "model": "example:\n  closedchain model --format json\n  closedchain model --params robot.toml",
     "analyze": "example:\n  closedchain analyze --format json --params robot.toml",
     "simulate": "examples:\n  closedchain simulate paper --out out/s3\n"
     "  closedchain simulate free --method DOP853 --rtol 1e-11 --atol 1e-13\n"
-    "  closedchain simulate my_scenario.toml --params robot.toml --dt 0.002",
+    "  closedchain simulate my_scenario.toml --params robot.toml --dt 0.002\n"
+    "  closedchain simulate --example delta --out out/delta\n"
+    "  closedchain simulate --model my_linkage.py:build --duration 2 --out out/mine",
     "reproduce": "example:\n  closedchain reproduce --out out/paper",
+    "examples": "example:\n  closedchain examples\n"
+    "  closedchain simulate --example four_bar --out out/fb",
 }
 
 
@@ -196,6 +220,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("analyze", "run the constraint dynamics algorithm and report the manifold N")
     p.add_argument("--format", choices=("text", "json"), default="text")
+    p.add_argument("--example", metavar="NAME",
+                   help="analyse a gallery mechanism at its start (closedchain examples)")
+    p.add_argument("--model", metavar="FILE.py:FUNCTION",
+                   help="analyse your own mechanism (see simulate --model)")
     p.set_defaults(func=cmd_analyze)
 
     try:

@@ -18,23 +18,32 @@ import numpy as np
 
 from closedchain.errors import ModelError
 
-#: a restriction counts as zero below this, relative to 1 + |x|
-TOL = 1e-12
+#: Newton stops when the restrictions are below this, relative to 1 + |x| (round-off) ...
+STOP_TOL = 1e-15
+#: ... or when its steps stop shrinking; it has found a state on N when they are below this
+ACCEPT_TOL = 1e-11
 MAX_ITERATIONS = 50
 
 
 def _newton(f: ca.Function, j: ca.Function, x: np.ndarray, p: np.ndarray,
             free: list[int]) -> tuple[np.ndarray, np.ndarray, int]:
+    """Gauss-Newton with minimum-norm steps in the ``free`` entries, run to round-off."""
     x = x.copy()
+    last = np.inf
     for it in range(MAX_ITERATIONS):
         r = np.array(f(x, p)).ravel()
         if not np.all(np.isfinite(r)):
             break
-        if np.max(np.abs(r), initial=0.0) <= TOL * (1.0 + np.max(np.abs(x))):
+        size = np.max(np.abs(r), initial=0.0)
+        if size <= STOP_TOL * (1.0 + np.max(np.abs(x))):
             return x, r, it
         jac = np.array(j(x, p))[:, free]
         step = np.linalg.lstsq(jac, -r, rcond=None)[0]
+        norm = float(np.max(np.abs(step), initial=0.0))
+        if norm >= last and size <= ACCEPT_TOL * (1.0 + np.max(np.abs(x))):
+            return x, r, it  # quadratic convergence is over: this is round-off
         x[free] += step
+        last = norm
         if not np.all(np.isfinite(x)):
             break
     return x, np.array(f(x, p)).ravel(), MAX_ITERATIONS
@@ -96,7 +105,7 @@ def consistent_state(
         if free:
             x, r, _ = _newton(f, j, x, s.p_value, free)
         bad = int(np.argmax(np.abs(r))) if r.size else 0
-        if r.size and not np.abs(r[bad]) <= TOL * (1.0 + np.max(np.abs(x))) * 10:
+        if r.size and not np.abs(r[bad]) <= ACCEPT_TOL * (1.0 + np.max(np.abs(x))):
             held_txt = f" with {', '.join(keep)} held" if keep else ""
             raise ModelError(
                 f"{mech.name}: no consistent state near the guess{held_txt}: restriction "

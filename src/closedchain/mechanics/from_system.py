@@ -347,7 +347,8 @@ def _validate(spec: _Spec, consts: dict[Any, float], t: Any) -> None:
     unused = [s for s in spec.inputs if s not in used]
     if unused:
         raise ModelError(f"{spec.name}: input{'s' if len(unused) > 1 else ''} "
-                         f"{', '.join(map(str, unused))} appear{'' if len(unused) > 1 else 's'} "
+                         f"{', '.join(map(_name_of, unused))} "
+                         f"appear{'' if len(unused) > 1 else 's'} "
                          "in no load (system.loads, actuators): add a Force or Torque with it")
 
 

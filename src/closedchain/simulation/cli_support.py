@@ -40,14 +40,27 @@ def add_commands(add: Any) -> None:
                        help=f"output sample period in s (default {DEFAULT_DT:g})")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    p = add("simulate", "simulate a scenario (free, torque, paper or a .toml file) and write "
+    p = add("simulate", "simulate a scenario of the robot (free, torque, paper or a .toml file), "
+            "a gallery example (--example) or your own mechanism (--model), and write "
             "trajectory.csv and summary.json")
-    p.add_argument("scenario", metavar="SCENARIO",
+    p.add_argument("scenario", metavar="SCENARIO", nargs="?",
                    help="built-in name (free = S1, torque = S2, paper = S3) or a scenario file")
+    p.add_argument("--example", metavar="NAME",
+                   help="a gallery mechanism instead of the robot (see closedchain examples)")
+    p.add_argument("--model", metavar="FILE.py:FUNCTION",
+                   help="your own mechanism: FUNCTION() returns a closedchain.Mechanism, or a dict "
+                   "with 'mechanism' and simulate() keywords (duration, q, u, inputs, controller)")
+    p.add_argument("--duration", metavar="S", type=_positive_float,
+                   help="run length in s for --example / --model (default: the example's, or "
+                   "1 s)")
     p.add_argument("--out", metavar="DIR", default="out", help="output folder (default out)")
-    p.add_argument("--plot", action="store_true", help="also write the figures as PNG")
+    p.add_argument("--plot", action="store_true",
+                   help="also write the figures as PNG (always for --example / --model)")
     integrator_options(p)
     p.set_defaults(func=cmd_simulate)
+
+    p = add("examples", "list the gallery of mechanisms (closedchain simulate --example NAME)")
+    p.set_defaults(func=cmd_examples)
 
     p = add("reproduce", "run S3 (the paper's section 4) and write the paper's figures 3-5, "
             "torques, tracking error and an animation")
@@ -105,6 +118,17 @@ def _save(result, out: Path) -> list[Path]:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    chosen = [k for k in ("scenario", "example", "model") if getattr(args, k)]
+    if len(chosen) != 1:
+        raise ScenarioError("simulate: give one of SCENARIO, --example NAME or --model "
+                            "FILE.py:FUNCTION" + (f" (got {', '.join(chosen)})" if chosen else ""))
+    if args.scenario is None:
+        from closedchain.mechanics.cli_support import simulate_mechanism_command
+
+        return simulate_mechanism_command(args)
+    if args.duration is not None:
+        raise ScenarioError("--duration applies to --example / --model; a scenario sets its "
+                            "duration in its file")
     result, out = _run(args, args.scenario)
     paths = _save(result, out)
     if args.plot:
@@ -122,4 +146,16 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
         paths.append(animate(result, out / "robot.gif"))
     _report(result, paths)
+    return 0
+
+
+def cmd_examples(args: argparse.Namespace) -> int:
+    from closedchain.examples import GALLERY
+
+    if args.params:
+        raise ScenarioError("examples: --params is for the robot")
+    width = max(len(n) for n in GALLERY)
+    for name, (_, text) in GALLERY.items():
+        print(f"{name:<{width}}  {text}")
+    print("\nrun one:  closedchain simulate --example NAME --out DIR")
     return 0
