@@ -116,7 +116,7 @@ class AnalysisReport:
         lines = [self.cda.text()]
         if self.feedback is not None:
             lines.append(f"  coupling feedback: poles {[list(p) for p in self.feedback.poles]} "
-                         f"on {len(self.feedback.chains)} constraint chains; constraint forces "
+                         f"on {len(self.feedback.poles)} constraint chains; constraint forces "
                          "x2 = r11 + f1 u" + ("" if self.cda.constraint_forces_unique
                                               else " (minimum-norm)"))
         elif self.feedback_error:

@@ -324,17 +324,44 @@ def _project(phi_fun: ca.Function, jac_fun: ca.Function, x: np.ndarray, p: np.nd
     return x
 
 
-def _independent_rows(mats: list[np.ndarray], rank: int, tol: float) -> list[int]:
-    """Greedy choice of ``rank`` rows that are independent at every point."""
+def _independent_rows(mats: list[np.ndarray], rank: int, tol: float,
+                      order: list[int] | None = None) -> list[int]:
+    """Greedy choice of ``rank`` rows that are independent at every point (in ``order``)."""
     chosen: list[int] = []
     n_rows = mats[0].shape[0]
-    for i in range(n_rows):
+    for i in (range(n_rows) if order is None else order):
         trial = chosen + [i]
         if all(_rank(m[trial], tol) == len(trial) for m in mats):
             chosen = trial
         if len(chosen) == rank:
             break
     return chosen
+
+
+def _pivot_order(ck: _Checker, phi_f: ca.Function, jphi_f: ca.Function,
+                 jac_on: list[np.ndarray]) -> list[int]:
+    """Rows of ``dc/dx`` from the most to the least independent at the given state.
+
+    A column-pivoted QR of ``dc/dx^T`` at ``x0`` projected onto ``N^0``: which equations of
+    a redundant closure are independent depends on the configuration (at a parallelogram's
+    dead centre one of them has a zero row), so the choice is made where the analysis is.
+    """
+    import scipy.linalg
+
+    fallback = jac_on[0]
+    try:
+        at = _project(phi_f, jphi_f, ck.x0, ck.p, 0)
+        jac = np.array(jphi_f(at, ck.p))
+    except RankConditionError:
+        jac = fallback
+    if not np.all(np.isfinite(jac)):
+        jac = fallback
+    # rows in fixed units (their typical size around x0): a row that is small at x0 only
+    # because its terms cancel (the redundant equation there) must not look independent
+    norms = np.mean([np.linalg.norm(m, axis=1) for m in jac_on], axis=0)
+    scaled = jac / np.where(norms > 0, norms, 1.0)[:, None]
+    _, _, perm = scipy.linalg.qr(scaled.T, pivoting=True, mode="economic")
+    return [int(i) for i in perm]
 
 
 def _derivative_name(base: str, order: int) -> str:
@@ -360,7 +387,24 @@ class _Checker:
         self.x0_points: list[np.ndarray] = []
 
     def projected(self, phi_f: ca.Function, jphi_f: ca.Function, step: int) -> list[np.ndarray]:
-        return [_project(phi_f, jphi_f, xn, self.p, step) for xn in self.near]
+        """The around points projected onto ``N^{step-1}``.
+
+        Gauss-Newton from a random point may stall far from the manifold (a
+        local minimum of |phi|); such a point is moved halfway towards ``x0``
+        and tried again (for this and every later step), up to four times.
+        """
+        out = []
+        for i, xn in enumerate(self.near):
+            for attempt in range(5):
+                try:
+                    out.append(_project(phi_f, jphi_f, xn, self.p, step))
+                    break
+                except RankConditionError:
+                    if attempt == 4:
+                        raise
+                    xn = 0.5 * (xn + self.x0)
+                    self.near[i] = xn
+        return out
 
     def at_x0(self, phi_f: ca.Function, jphi_f: ca.Function, step: int) -> list[np.ndarray]:
         """``x0`` and its projection onto ``N^{step-1}`` (the "at x0" points)."""
@@ -417,7 +461,8 @@ def _step_zero(ck: _Checker) -> tuple[list[Restriction], tuple[int, ...], CDASte
             f"< {nc} at x = {_fmt_point(on[0])} (a singular configuration?)",
             step=0, what="rank dc/dx", rank=r0, expected=nc, point=on[0])
     if r0 < nc:  # rank-deficient on all of N^0 around x0: a redundant closure
-        chosen = _independent_rows(jac_on, r0, ck.tol)
+        chosen = _independent_rows(jac_on, r0, ck.tol,
+                                   order=_pivot_order(ck, phi_f, jphi_f, jac_on))
         if len(chosen) != r0:
             raise RankConditionError(
                 f"step 0: no {r0} of the {nc} constraint equations are independent at every "

@@ -31,7 +31,7 @@ from closedchain.feedback.coupling import CouplingFeedback
 from closedchain.feedback.linearization import IOLinearization, hadamard_ratio
 from closedchain.feedback.tracking import TrackingLaw
 
-#: matrices above this size get no |det| health measure (its expression grows as n!)
+#: matrices above this size get the Gram-Schmidt health instead of |det| (which grows as n!)
 HEALTH_MAX_ROWS = 6
 
 
@@ -75,16 +75,70 @@ class ClosedLoop:
         return pieces
 
 
+def gram_health(m: ca.SX) -> ca.SX:
+    """Smallest ``Schur_kk / K_kk`` of the Gram matrix ``K = m m^T`` (in [0, 1], any size).
+
+    The elimination of row ``k`` leaves the part of row ``k`` of ``m`` that is not in the
+    span of the rows before it; relative to the row's own size this is 0 exactly when the
+    rows are dependent.  Cost O(n^3) operations, unlike ``|det|`` (n! terms).
+    """
+    gram = ca.mtimes(m, m.T)
+    n = gram.shape[0]
+    diag0 = [ca.fmax(gram[i, i], 1e-300) for i in range(n)]
+    schur = ca.SX(gram)
+    ratios = []
+    for k in range(n):
+        d = schur[k, k]
+        ratios.append(d / diag0[k])
+        if k + 1 < n:
+            col = schur[k + 1 :, k]
+            schur[k + 1 :, k + 1 :] = schur[k + 1 :, k + 1 :] - ca.mtimes(col, col.T) / \
+                ca.fmax(d, 1e-300)
+    return ca.mmin(ca.vertcat(*ratios))
+
+
+def row_norms_on_N(feedback: CouplingFeedback) -> np.ndarray | None:
+    """The mean size of each row of ``M_B1`` at the analysis points on N."""
+    fb = feedback
+    s = fb.system
+    points = fb.cda.on_points
+    if points is None or not len(points):
+        return None
+    f = ca.Function("mb1", [s.x, s.p], [fb.MB1])
+    return np.mean([np.linalg.norm(np.array(f(pt, s.p_value)), axis=1) for pt in points],
+                   axis=0)
+
+
+def _row_sizes(feedback: CouplingFeedback) -> ca.SX | None:
+    """``min_i ||row_i|| / ||row_i||_N``: a row of ``M_B1`` that vanishes (a closure whose
+    Jacobian goes to zero) against its size on N at the analysis points."""
+    fb = feedback
+    norms = row_norms_on_N(fb)
+    if norms is None:
+        return None
+    parts = [ca.fmin(1.0, ca.norm_2(fb.MB1[i, :]) / float(v))
+             for i, v in enumerate(norms) if v > 0]
+    return ca.mmin(ca.vertcat(*parts)) if parts else None
+
+
 def health_expr(feedback: CouplingFeedback, lin: IOLinearization | None) -> ca.SX:
-    """Scale-free singularity measure in [0, 1] of ``M_B1`` and of the decoupling matrix."""
+    """Singularity measure in [0, 1] of ``M_B1`` (the coupling matrix) and of the decoupling
+    matrix: dependent rows (``|det| / prod ||row||`` up to 6 rows, the Gram-Schmidt ratio
+    :func:`gram_health` beyond) and vanishing rows of ``M_B1``."""
     mb1 = feedback.MB1
     parts = []
     if feedback.selection_health is not None:  # redundant: the run-time pivots' health
         parts.append(feedback.selection_health)
     elif mb1.shape[0] <= HEALTH_MAX_ROWS:
         parts.append(hadamard_ratio(mb1))
-    if lin is not None and lin.D.shape[0] <= HEALTH_MAX_ROWS:
-        parts.append(hadamard_ratio(lin.D))
+    else:
+        parts.append(gram_health(mb1))
+    sizes = None if feedback.redundant else _row_sizes(feedback)  # redundant rows may vanish
+    if sizes is not None:
+        parts.append(sizes)
+    if lin is not None:
+        parts.append(hadamard_ratio(lin.D) if lin.D.shape[0] <= HEALTH_MAX_ROWS
+                     else gram_health(lin.D))
     return ca.mmin(ca.vertcat(*parts)) if parts else ca.SX(1.0)
 
 
@@ -168,10 +222,14 @@ def conditions(cl: ClosedLoop, x: np.ndarray, drive: np.ndarray) -> dict[str, fl
     fb = cl.feedback
     s = fb.system
     f = ca.Function("m", [s.x, s.p], [fb.MB1])
-    sv = np.linalg.svd(np.array(f(x, s.p_value)), compute_uv=False)
+    mb1 = np.array(f(x, s.p_value))
+    sv = np.linalg.svd(mb1, compute_uv=False)
     rank = sv.size - fb.cda.n_redundant_constraints  # redundant: the independent part
     out = {"coupling": float(sv[0] / sv[rank - 1]) if rank > 0 and sv[rank - 1] > 0
            else float("inf")}
+    norms = row_norms_on_N(fb)
+    if norms is not None and np.all(norms > 0):
+        out["row_size"] = float(np.min(np.linalg.norm(mb1, axis=1) / norms))
     lin = cl.controller
     if lin is not None:
         g = ca.Function("d", [s.x, lin.w, s.p, fb.alpha, lin.kappa], [lin.D])

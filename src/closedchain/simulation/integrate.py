@@ -79,6 +79,9 @@ def singularity_message(cl: ClosedLoop, x: np.ndarray, t: float, drive: np.ndarr
                         subject: str = "mechanism") -> str:
     cond = conditions(cl, x, drive)
     parts = [f"coupling matrix J M^-1 J^T condition number {cond['coupling']:.3g}"]
+    if cond.get("row_size", 1.0) < 1e-3:
+        parts.append(f"a closure's row of it at {cond['row_size']:.2g} of its size on N "
+                     "(its Jacobian vanishes)")
     if "decoupling" in cond:
         parts.insert(0, f"decoupling matrix condition number {cond['decoupling']:.3g}")
     return (f"near-singular configuration at t = {t:.6g} s: " + ", ".join(parts)
