@@ -324,3 +324,13 @@ def test_a_failed_run_keeps_its_partial_trajectory(fb):
     part = err.value.partial
     assert part is not None and 0 < part.t[-1] < 2.0
     assert part.summary()["status"] == "failed"
+
+
+def test_a_closure_given_twice_is_refused():
+    """The circle closure once holonomic and once as its own time derivative
+    (x u_x + y u_y = 0, what sympy's velocity_constraints would hold): the Jacobian rows
+    (x, y) and (x, y) are dependent at every state."""
+    system, (x, y, ux, uy, force, m, length, g, N, P) = particle_on_circle()
+    system.add_nonholonomic_constraints(x * ux + y * uy)
+    with pytest.raises(ModelError, match=r"repeat time derivatives of the holonomic ones"):
+        cc.Mechanism.from_system(system, [force], {m: 1.3, length: 0.7, g: 9.8})

@@ -152,8 +152,14 @@ def plot_all(result: Any, out_dir: str | Path | None = None, *, dpi: int = 120) 
 
 
 # ------------------------------------------------------------------ any mechanism
+#: samples drawn per line at most (a figure of 1e6 points per line shows nothing more)
+MAX_POINTS = 1500
+
+
 def _lines(ax: Any, t: np.ndarray, data: np.ndarray, names: Any, ylabel: str,
            log: bool = False) -> None:
+    step = max(1, t.size // MAX_POINTS)
+    t, data = t[::step], data[::step]
     for k, name in enumerate(names):
         y = np.abs(data[:, k]) if log else data[:, k]
         if log:

@@ -572,6 +572,8 @@ def mechanism_from_system(
         state_names=qn + un, fictitious_names=tuple(f"lambda_{c}" for c in cnames),
         input_names=inn, output_names=cnames, n_coordinates=nq, name=spec.name,
     )
+    if spec.hol and spec.nonhol:
+        _check_repeated_closures(spec, x, p, out["G"])
     qdot = out["qdot"]
     declared = {"kinetic_energy": out["T"], "potential_energy": out["V"],
                 "energy": out["T"] + out["V"], "points": out["points"],
@@ -604,6 +606,36 @@ def mechanism_from_system(
         producer={"kind": "sympy.physics.mechanics.System", "system": system,
                   "mass_blocks": meta["mass_blocks"]},
     )
+
+
+def _check_repeated_closures(spec: _Spec, x: ca.SX, p: ca.SX, g: ca.SX) -> None:
+    """Refuse velocity-level closures that repeat the time derivative of holonomic ones.
+
+    ``System.velocity_constraints`` of sympy holds the holonomic closures' time
+    derivatives; a user may also have added them as nonholonomic constraints.  Then the
+    rows of ``G`` are dependent at *every* state (a redundant closure is dependent only
+    on N): tested at random states.
+    """
+    f = ca.Function("g", [x, p], [g])
+    rng = np.random.default_rng(0)
+    nh, nn = len(spec.hol), len(spec.nonhol)
+    deficient = []
+    for _ in range(3):
+        xv = rng.uniform(-1.3, 1.3, x.numel())
+        try:
+            gv = np.array(f(xv, np.array(spec.values, float)))
+        except RuntimeError:
+            return
+        if not np.all(np.isfinite(gv)):
+            return
+        full = np.linalg.matrix_rank(gv, tol=1e-10 * max(np.abs(gv).max(), 1e-300))
+        deficient.append(full < np.linalg.matrix_rank(gv[:nh]) + nn)
+    if all(deficient):
+        raise ModelError(
+            f"{spec.name}: the nonholonomic constraints repeat time derivatives of the "
+            "holonomic ones (their rows of the Jacobian are dependent at every state): give "
+            "each closure once, as add_holonomic_constraints; closedchain takes its derivative "
+            "itself (sympy's velocity_constraints do the same)")
 
 
 def me_t() -> Any:
