@@ -306,12 +306,13 @@ class PoseReference:
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         p, dp, ddp = self.xy(t)
         f, df, ddf = self.phi(t)
-        y, dy, ddy = np.r_[p, f], np.r_[dp, df], np.r_[ddp, ddf]
-        if self.extra is not None:
-            e = np.atleast_1d(np.asarray(self.extra(t), float))
-            z = np.zeros_like(e)
-            y, dy, ddy = np.r_[y, e], np.r_[dy, z], np.r_[ddy, z]
-        return y, dy, ddy
+        if self.extra is None:  # (np.r_ would cost ~10 us per call: this runs at every rhs)
+            return (np.array((p[0], p[1], f)), np.array((dp[0], dp[1], df)),
+                    np.array((ddp[0], ddp[1], ddf)))
+        e = np.atleast_1d(np.asarray(self.extra(t), float))
+        z = np.zeros(e.size)
+        return (np.concatenate(((p[0], p[1], f), e)), np.concatenate(((dp[0], dp[1], df), z)),
+                np.concatenate(((ddp[0], ddp[1], ddf), z)))
 
 
 def pose_outputs(mech: Any) -> list[Any]:

@@ -245,7 +245,8 @@ def robot_reference(reference: Reference, steps: Sequence[tuple[float, float]],
         for ts, value in steps:
             if t >= ts:
                 extra[0] = value
-        return np.r_[y, extra], np.r_[dy, zeros], np.r_[ddy, zeros]
+        return (np.concatenate((y, extra)), np.concatenate((dy, zeros)),
+                np.concatenate((ddy, zeros)))
 
     return ref
 
