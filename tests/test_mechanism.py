@@ -334,3 +334,39 @@ def test_a_closure_given_twice_is_refused():
     system.add_nonholonomic_constraints(x * ux + y * uy)
     with pytest.raises(ModelError, match=r"repeat time derivatives of the holonomic ones"):
         cc.Mechanism.from_system(system, [force], {m: 1.3, length: 0.7, g: 9.8})
+
+
+def test_a_hand_written_system_with_friction_sign_is_refused():
+    """The issue's finding: sign() in a hand-written input-affine system gave a raw CasADi
+    RuntimeError; it is a ModelError naming the expression."""
+    x, v = sp.symbols("x v", real=True)
+    with pytest.raises(ModelError, match=r"system: a: the non-smooth expression sign\(v\)"):
+        InputAffineSystem.from_sympy([x, v], sp.Matrix([v, -0.3 * sp.sign(v)]),
+                                     sp.Matrix([0, 1]), sp.zeros(2, 0), sp.Matrix([x]))
+
+
+def test_the_papers_controller_is_one_instance_of_tracking():
+    """S3 written with the general API on the robot's mechanism: outputs arm 1's tip and
+    the sympy expression tau1 + tau2 + tau3 (relative degree 0, eq. 28), the same path
+    and prestress step.  The tip's error law and the prestress are checked against their
+    closed forms, and the run equals the scenario to integration round-off."""
+    from closedchain.simulation.scenario import S3
+    from closedchain.simulation.simulate import _prepare_run, robot_reference
+
+    params = cc.default_parameters()
+    mech = cc.robot_mechanism(params)
+    prep = _prepare_run(params, S3, 1e-3, True)
+    taus = [mech.symbol(f"tau{i}") for i in (1, 2, 3)]
+    ctrl = cc.Tracking(outputs=["x_tcp", "y_tcp", taus[0] + taus[1] + taus[2]],
+                       reference=robot_reference(prep.reference, prep.steps, 1),
+                       breakpoints=[2.0, *prep.reference.breakpoints])
+    q0, u0 = mech.split(prep.x0)
+    run = cc.simulate(mech, duration=4.0, q=q0, u=u0, controller=ctrl)
+    assert run.settings["relative_degrees"] == [2, 2, 0]
+    np.testing.assert_allclose(run.inputs.sum(axis=1), np.where(run.t >= 2.0, -10.0, 0.0),
+                               atol=1e-9)
+    e0 = run.outputs[0, :2] - prep.p_s
+    law = double_pole_law(run.t, e0, np.zeros(2), 5.0)
+    np.testing.assert_allclose(run.tracking_error[:, :2], law, atol=1e-8)
+    scenario = cc.simulate("paper", params)
+    np.testing.assert_allclose(run.q, scenario.q, rtol=0, atol=1e-12)

@@ -162,8 +162,11 @@ class InputAffineSystem:
         allowed = set(state) | set(psyms)
         extra_items = {k: sp.Matrix([v]) if not hasattr(v, "shape") else sp.Matrix(v)
                        for k, v in (extras or {}).items()}
+        from closedchain.mechanics.smooth import check_smooth
+
         for label, m in [("a", mats[0]), ("A12", mats[1]), ("B1", mats[2]), ("c", mats[3]),
                          *extra_items.items()]:
+            check_smooth(m, f"{name}: {label}")
             free = m.free_symbols - allowed
             if free:
                 raise ModelError(
