@@ -370,3 +370,52 @@ def test_the_papers_controller_is_one_instance_of_tracking():
     np.testing.assert_allclose(run.tracking_error[:, :2], law, atol=1e-8)
     scenario = cc.simulate("paper", params)
     np.testing.assert_allclose(run.q, scenario.q, rtol=0, atol=1e-12)
+
+
+def test_a_massless_body_is_refused_naming_its_speed():
+    """The particle of the circle without mass: M = 0, no speed moves any mass."""
+    system, (x, y, ux, uy, force, m, length, g, N, P) = particle_on_circle()
+    with pytest.raises(ModelError, match=r"mass matrix of the cut-open tree is singular "
+                                         r"\(the speeds u_x, u_y move no mass\)"):
+        cc.Mechanism.from_system(system, [force], {m: 0.0, length: 0.7, g: 9.8})
+
+
+def test_stray_and_repeated_constants_are_refused_and_a_single_input_is_accepted():
+    system, (x, y, ux, uy, force, m, length, g, N, P) = particle_on_circle()
+    zeta = sp.Symbol("zeta")
+    with pytest.raises(ModelError, match=r"'zeta' names no symbol"):
+        cc.Mechanism.from_system(system, [force], {m: 1.3, length: 0.7, g: 9.8, zeta: 1.0})
+    with pytest.raises(ModelError, match=r"g is given twice"):
+        cc.Mechanism.from_system(system, [force], {m: 1.3, length: 0.7, g: 9.8, "g": 1.0})
+    mech = cc.Mechanism.from_system(system, force, {m: 1.3, length: 0.7, g: 9.8})
+    assert mech.inputs == ("F",)
+
+
+def test_an_input_function_that_fails_mid_run_stops_it_keeping_the_samples():
+    system, (x, y, ux, uy, force, m, length, g, N, P) = particle_on_circle()
+    mech = cc.Mechanism.from_system(system, [force], {m: 1.3, length: 0.7, g: 9.8})
+
+    def push(t: float) -> float:
+        if t > 0.2:
+            raise RuntimeError("sensor lost")
+        return 0.1
+
+    with pytest.raises(SimulationError, match=r"input F: its function raised RuntimeError: "
+                                              r"sensor lost at t = 0.2") as err:
+        cc.simulate(mech, duration=0.5, q=[0.7, 0.0], u=[0.0, 0.3], inputs={force: push})
+    assert err.value.partial is not None and 0.0 < err.value.partial.t[-1] <= 0.2
+
+
+def test_consistent_state_from_a_guess_far_from_the_closure_stays_near_it(fb):
+    """Damped Newton: from a guess 0.3 rad off in q2 and q3 the result closes the loop
+    (numpy formula) and stays on the branch of the guess (within 0.5 rad)."""
+    mech, q0 = fb[3], fb[4]
+    guess = q0 + np.array([0.0, 0.3, -0.3])
+    q, u = cc.consistent_state(mech, q=guess, keep=["q1"])
+    l1, l2, l3, l4 = (VALUES[k] for k in ("l1", "l2", "l3", "l4"))
+    th = np.cumsum(q)
+    gap = (l1 + l2 * math.cos(th[0]) + l3 * math.cos(th[1]) + l4 * math.cos(th[2]),
+           l2 * math.sin(th[0]) + l3 * math.sin(th[1]) + l4 * math.sin(th[2]))
+    np.testing.assert_allclose(gap, 0.0, atol=1e-12)
+    assert np.max(np.abs(q - guess)) < 0.5
+    np.testing.assert_array_equal(u, 0.0)  # at rest: the speeds need no change

@@ -142,8 +142,9 @@ def analyze(
     ``regular`` is computed at the given state and at ``n_points`` random states
     around it (spread ``spread`` per state), each near and, projected, on the
     nested manifolds.  A failed assumption is reported (``regular`` False, the
-    failing step, rank and point), not raised.  The robot's mechanism defaults
-    to its home state at rest.
+    failing step, rank and point), not raised; where only the given state is
+    irregular, ``manifold_dim``, ``dof`` and the steps describe the structure
+    around it.  The robot's mechanism defaults to its home state at rest.
     """
     if q is None and getattr(mech, "default_state", None) is not None:
         x0 = np.asarray(mech.default_state, float)

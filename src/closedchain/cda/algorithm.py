@@ -540,6 +540,10 @@ def _lie_and_ranks(ck: _Checker, restrictions: list[Restriction], k: int) -> _St
                         f"step {k}: rank M_B^{k} = {rk} at the given state x = "
                         f"{_fmt_point(pt)} but {r_k} around it (a singular configuration)")
                 break
+    if r_k < 0:
+        raise RankConditionError(
+            f"step {k}: M_B^{k} is not finite at the checked points (a singular mass matrix, "
+            "or a model that divides by zero there)", step=k, what="rank M_B")
     top = _independent_rows(mb_vals, r_k, ck.tol)
     if len(top) != r_k:
         raise RankConditionError(

@@ -1,11 +1,21 @@
 """A consistent start: a state on N near a guess (Newton on the restrictions).
 
-The restrictions of the constraint dynamics algorithm (paper §3.2) -- the
-closures ``c``, their derivatives ``c'``, ... -- vanish exactly on N.  From a
-guess, Gauss-Newton with minimum-norm steps moves the free coordinates until
-the position-level restrictions vanish, then the free speeds until the
-velocity-level ones do (linear in the speeds for a mechanism: one or two
-steps).  Named coordinates and speeds are held at their guessed values.
+For a mechanism the restrictions of the constraint dynamics algorithm (paper
+§3.2) are the closures themselves at two levels: the position-level closures
+``h(q) = 0``, and at the velocity level their time derivatives
+``h' = dh/dq q'(q, u)`` together with the velocity-level closures
+``g(q, u) = 0``.  From the guess, Gauss-Newton with minimum-norm steps and a
+backtracking line search (a step is halved until the residual decreases, so
+the iteration stays near the guess instead of jumping to another assembly)
+moves
+
+1. the free coordinates until ``h`` vanishes,
+2. then the free speeds until ``h'`` and ``g`` vanish (linear in the speeds:
+   one step),
+
+holding the named coordinates and speeds at their guessed values.  All the
+closure equations are used, so a redundant closure needs no special care (the
+minimum-norm steps handle its dependent rows).
 """
 
 from __future__ import annotations
@@ -22,38 +32,68 @@ from closedchain.errors import ModelError
 STOP_TOL = 1e-15
 #: ... or when its steps stop shrinking; it has found a state on N when they are below this
 ACCEPT_TOL = 1e-11
-MAX_ITERATIONS = 50
+MAX_ITERATIONS = 60
+#: a line search halves a step at most this many times
+MAX_HALVINGS = 30
+
+
+def _norm(r: np.ndarray) -> float:
+    return float(np.max(np.abs(r), initial=0.0)) if np.all(np.isfinite(r)) else np.inf
 
 
 def _newton(f: ca.Function, j: ca.Function, x: np.ndarray, p: np.ndarray,
-            free: list[int]) -> tuple[np.ndarray, np.ndarray, int]:
-    """Gauss-Newton with minimum-norm steps in the ``free`` entries, run to round-off."""
+            free: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Damped Gauss-Newton with minimum-norm steps in the ``free`` entries, to round-off."""
     x = x.copy()
-    last = np.inf
-    for it in range(MAX_ITERATIONS):
-        r = np.array(f(x, p)).ravel()
-        if not np.all(np.isfinite(r)):
+    r = np.array(f(x, p)).ravel()
+    last_step = np.inf
+    for _ in range(MAX_ITERATIONS):
+        size = _norm(r)
+        scale = 1.0 + np.max(np.abs(x))
+        if size <= STOP_TOL * scale:
             break
-        size = np.max(np.abs(r), initial=0.0)
-        if size <= STOP_TOL * (1.0 + np.max(np.abs(x))):
-            return x, r, it
         jac = np.array(j(x, p))[:, free]
+        if not np.all(np.isfinite(jac)):
+            break
         step = np.linalg.lstsq(jac, -r, rcond=None)[0]
         norm = float(np.max(np.abs(step), initial=0.0))
-        if norm >= last and size <= ACCEPT_TOL * (1.0 + np.max(np.abs(x))):
-            return x, r, it  # quadratic convergence is over: this is round-off
-        x[free] += step
-        last = norm
-        if not np.all(np.isfinite(x)):
-            break
-    return x, np.array(f(x, p)).ravel(), MAX_ITERATIONS
+        if norm >= last_step and size <= ACCEPT_TOL * scale:
+            break  # quadratic convergence is over: what is left is round-off
+        alpha = 1.0
+        for _ in range(MAX_HALVINGS):
+            trial = x.copy()
+            trial[free] += alpha * step
+            r_trial = np.array(f(trial, p)).ravel()
+            if _norm(r_trial) < size:
+                break
+            alpha *= 0.5
+        else:
+            break  # no descent along the Newton direction: a local minimum of |r|
+        x, r, last_step = trial, r_trial, alpha * norm
+    return x, r
+
+
+def _position_and_velocity_closures(mech: Any) -> tuple[ca.SX, ca.SX, list[str], list[str]]:
+    """``(h, [h'; g])`` and the names of their rows."""
+    s = mech.system
+    nq = mech.n_coordinates
+    levels = mech.constraint_levels
+    pos = [i for i, lv in enumerate(levels) if lv == "position"]
+    vel = [i for i, lv in enumerate(levels) if lv != "position"]
+    h = s.c[pos] if pos else ca.SX(0, 1)
+    qdot = mech.qdot if mech.qdot is not None else s.x[nq:]
+    rates = ca.mtimes(ca.jacobian(h, s.x[:nq]), qdot) if pos else ca.SX(0, 1)
+    g = s.c[vel] if vel else ca.SX(0, 1)
+    names_h = [mech.constraints[i] for i in pos]
+    names_v = [f"d/dt {n}" for n in names_h] + [mech.constraints[i] for i in vel]
+    return h, ca.vertcat(rates, g), names_h, names_v
 
 
 def consistent_state(
     mech: Any,
     q: Any = None,
     u: Any = None,
-    keep: Sequence[str] = (),
+    keep: Sequence[Any] = (),
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(q, u)`` on the manifold N of admissible states, near the guess.
 
@@ -62,8 +102,8 @@ def consistent_state(
     mech : Mechanism
     q, u : sequence or mapping
         The guess (mechanism order, or by name; missing entries are 0).
-    keep : sequence of str
-        Names of coordinates and speeds held at their guessed values.
+    keep : sequence of str (or the sympy symbols)
+        Coordinates and speeds held at their guessed values.
 
     Raises
     ------
@@ -71,44 +111,33 @@ def consistent_state(
         An unknown name in ``keep``, or no state on N near the guess (the
         message names the restriction that does not vanish and its value).
     """
-    from closedchain.cda.algorithm import constraint_dynamics
-    from closedchain.errors import RankConditionError
-
     x = mech.state(q, u, default_q=True)
     names = mech.state_names
-    unknown = [k for k in keep if k not in names]
+    keep_names = [mech._key_name(k) for k in keep]
+    unknown = [k for k in keep_names if k not in names]
     if unknown:
         raise ModelError(f"{mech.name}: keep = {unknown}: not coordinates or speeds "
                          f"(coordinates {', '.join(mech.coordinates)}; speeds "
                          f"{', '.join(mech.speeds)})")
-    held = {names.index(k) for k in keep}
-    try:
-        cda = constraint_dynamics(mech.system, x, strict=False)
-    except RankConditionError as exc:
-        raise ModelError(f"{mech.name}: no consistent state near the guess: {exc}") from None
+    held = {names.index(k) for k in keep_names}
     s = mech.system
     nq = mech.n_coordinates
-    restr = cda.restrictions
-    levels = cda.speed_dependent or tuple(True for _ in restr)
-    stages = [([i for i, dep in enumerate(levels) if not dep], range(nq)),
-              ([i for i in range(len(restr))], range(nq, s.state_dim))]
-    if s.n_coordinates is None:
-        stages = [(list(range(len(restr))), range(s.state_dim))]
-    for rows, variables in stages:
-        if not rows:
+    h, hv, names_h, names_v = _position_and_velocity_closures(mech)
+    for expr, rows, variables in ((h, names_h, range(nq)), (hv, names_v,
+                                                            range(nq, s.state_dim))):
+        if expr.numel() == 0:
             continue
         free = [i for i in variables if i not in held]
-        phi = ca.vertcat(*[restr[i].expr for i in rows])
-        f = ca.Function("phi", [s.x, s.p], [phi])
-        j = ca.Function("jphi", [s.x, s.p], [ca.jacobian(phi, s.x)])
+        f = ca.Function("phi", [s.x, s.p], [expr])
+        j = ca.Function("jphi", [s.x, s.p], [ca.jacobian(expr, s.x)])
         r = np.array(f(x, s.p_value)).ravel()
         if free:
-            x, r, _ = _newton(f, j, x, s.p_value, free)
-        bad = int(np.argmax(np.abs(r))) if r.size else 0
-        if r.size and not np.abs(r[bad]) <= ACCEPT_TOL * (1.0 + np.max(np.abs(x))):
-            held_txt = f" with {', '.join(keep)} held" if keep else ""
+            x, r = _newton(f, j, x, s.p_value, free)
+        bad = int(np.argmax(np.abs(np.nan_to_num(r, nan=np.inf))))
+        if not np.abs(r[bad]) <= ACCEPT_TOL * (1.0 + np.max(np.abs(x))):
+            held_txt = f" with {', '.join(keep_names)} held" if keep_names else ""
             raise ModelError(
                 f"{mech.name}: no consistent state near the guess{held_txt}: restriction "
-                f"'{restr[rows[bad]].name}' stays at {r[bad]:.3g} after {MAX_ITERATIONS} "
-                "Newton steps (try another guess, or hold fewer coordinates)")
+                f"'{rows[bad]}' stays at {r[bad]:.3g} (try another guess, or hold fewer "
+                "coordinates)")
     return mech.split(x)

@@ -77,6 +77,7 @@ class _Spec:
     points: list[tuple[str, Any]] = field(default_factory=list)
     segments: list[tuple[int, int]] = field(default_factory=list)
     joints: list[Any] = field(default_factory=list)
+    inert: set[Any] = field(default_factory=set)  # symbols of fixed bodies, loads on them
 
     def key(self) -> str:
         import sympy as sp
@@ -158,7 +159,7 @@ def _read(system: Any, inputs: Sequence[Any], constants: Mapping[Any, float] | N
     bodies = list(system.bodies)
     hol = list(system.holonomic_constraints)
     nonhol = list(system.nonholonomic_constraints)
-    ins = list(inputs)
+    ins = [inputs] if isinstance(inputs, sp.Basic) else list(inputs)
     t = me.dynamicsymbols._t
     for i, sym in enumerate(ins):
         ok = isinstance(sym, sp.Symbol) or (
@@ -204,6 +205,9 @@ def _collect(spec: _Spec, me: Any) -> None:
         w = _in_frame(b.frame.ang_vel_in(N), N) if isinstance(b, me.RigidBody) else None
         if v == sp.zeros(3, 1) and (w is None or w == sp.zeros(3, 1)) and \
                 sp.sympify(b.potential_energy) == 0:
+            spec.inert |= sp.sympify(b.mass).free_symbols
+            if w is not None:
+                spec.inert |= b.central_inertia.to_matrix(N).free_symbols
             continue  # a fixed body (the ground): its mass and inertia do nothing
         moving.append(b)
         ing.append((f"body {b.name} mass", sp.sympify(b.mass)))
@@ -219,6 +223,7 @@ def _collect(spec: _Spec, me: Any) -> None:
         if isinstance(ld, me.Force):
             v = _in_frame(ld.point.vel(N), N)
             if v == sp.zeros(3, 1):
+                spec.inert |= _in_frame(ld.force, N).free_symbols
                 continue  # applied at a fixed point: does no work, enters nothing
             ing.append((f"load {k} force", _in_frame(ld.force, N)))
             ing.append((f"load {k} v", v))
@@ -226,6 +231,7 @@ def _collect(spec: _Spec, me: Any) -> None:
         else:
             w = _in_frame(ld.frame.ang_vel_in(N), N)
             if w == sp.zeros(3, 1):
+                spec.inert |= _in_frame(ld.torque, N).free_symbols
                 continue
             ing.append((f"load {k} torque", _in_frame(ld.torque, N)))
             ing.append((f"load {k} w", w))
@@ -316,7 +322,13 @@ def _validate(spec: _Spec, consts: dict[Any, float], t: Any) -> None:
         raise ModelError(f"{spec.name}: no value for the symbol{'s' if len(missing) > 1 else ''} "
                          f"{names}: give {'them' if len(missing) > 1 else 'it'} in "
                          f"constants={{...}}")
-    stray = [k for k in by_name if k not in {str(sym) for sym in free}]
+    twice = sorted(str(sym) for sym in free if sym in consts and str(sym) in by_name)
+    if twice:
+        raise ModelError(f"{spec.name}: constants: {twice[0]} is given twice (as a symbol and "
+                         "as a name)")
+    known = free | spec.inert  # a value for the ground's mass is harmless, not a typo
+    stray = [k for k in by_name if k not in {str(sym) for sym in known}]
+    stray += [str(k) for k in consts if not isinstance(k, str) and k not in known]
     if stray:
         import difflib
 
@@ -547,6 +559,10 @@ def mechanism_from_system(
 ) -> Mechanism:
     """The mechanism of a :class:`sympy.physics.mechanics.System` (see the module text).
 
+    A body's ``potential_energy`` (which sympy's ``LagrangesMethod`` uses and its
+    ``KanesMethod`` ignores) enters as the generalized force ``-dV/dq`` mapped to
+    the speeds, as in Lagrange's equations.
+
     Declared outputs: ``kinetic_energy``, ``potential_energy`` (of the constant
     forces such as gravity, and of the bodies' ``potential_energy``),
     ``energy`` (their sum; ``conservative`` says whether it is conserved when
@@ -572,6 +588,7 @@ def mechanism_from_system(
         state_names=qn + un, fictitious_names=tuple(f"lambda_{c}" for c in cnames),
         input_names=inn, output_names=cnames, n_coordinates=nq, name=spec.name,
     )
+    _check_mass_matrix(spec, x, p, out["M"])
     if spec.hol and spec.nonhol:
         _check_repeated_closures(spec, x, p, out["G"])
     qdot = out["qdot"]
@@ -608,6 +625,33 @@ def mechanism_from_system(
     )
 
 
+def _random_states(spec: _Spec, n: int, k: int = 3) -> list[np.ndarray]:
+    rng = np.random.default_rng(0)
+    return [rng.uniform(-1.3, 1.3, n) for _ in range(k)]
+
+
+def _check_mass_matrix(spec: _Spec, x: ca.SX, p: ca.SX, mass: ca.SX) -> None:
+    """The tree's mass matrix must be regular (paper eq. 11 solves with it)."""
+    f = ca.Function("m", [x, p], [mass])
+    values = np.array(spec.values, float)
+    nulls = []
+    for xv in _random_states(spec, x.numel()):
+        m = np.array(f(xv, values))
+        if not np.all(np.isfinite(m)):
+            return
+        w, v = np.linalg.eigh(0.5 * (m + m.T))
+        small = w <= 1e-12 * max(abs(w[-1]), 1e-300) if w[-1] != 0 else np.ones(w.size, bool)
+        if not small.any():
+            return
+        nulls.append(np.linalg.norm(v[:, small], axis=1))
+    speeds = [_name_of(spec.u[i]) for i in np.flatnonzero(np.max(nulls, axis=0) > 0.1)]
+    raise ModelError(
+        f"{spec.name}: the mass matrix of the cut-open tree is singular (the speeds "
+        f"{', '.join(speeds)} move no mass): closedchain solves with it (paper eq. 11), so "
+        "every body needs mass and inertia; give a massless link a small mass, or model a "
+        "massless two-force link as a distance closure between its end points")
+
+
 def _check_repeated_closures(spec: _Spec, x: ca.SX, p: ca.SX, g: ca.SX) -> None:
     """Refuse velocity-level closures that repeat the time derivative of holonomic ones.
 
@@ -617,11 +661,9 @@ def _check_repeated_closures(spec: _Spec, x: ca.SX, p: ca.SX, g: ca.SX) -> None:
     on N): tested at random states.
     """
     f = ca.Function("g", [x, p], [g])
-    rng = np.random.default_rng(0)
     nh, nn = len(spec.hol), len(spec.nonhol)
     deficient = []
-    for _ in range(3):
-        xv = rng.uniform(-1.3, 1.3, x.numel())
+    for xv in _random_states(spec, x.numel()):
         try:
             gv = np.array(f(xv, np.array(spec.values, float)))
         except RuntimeError:

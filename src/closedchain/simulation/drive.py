@@ -16,6 +16,7 @@ import numpy as np
 
 from closedchain.errors import ModelError
 from closedchain.feedback.tracking import TrackingLaw
+from closedchain.simulation.integrate import InputFunctionError
 
 
 class ConstantDrive:
@@ -47,12 +48,17 @@ class InputDrive:
         buf = self.buf
         buf[:] = self.const
         for i, fn in self.calls:
-            v = fn(t)
+            try:
+                v = fn(t)
+            except Exception as exc:  # noqa: BLE001 - the user's function: say which and when
+                raise InputFunctionError(f"input {self.names[i]}: its function raised "
+                                         f"{type(exc).__name__}: {exc} at t = {t:.6g} s",
+                                         t) from None
             try:
                 buf[i] = v
             except (TypeError, ValueError):
-                raise ModelError(f"input {self.names[i]}: its function returned {v!r} at "
-                                 f"t = {t:.6g} s, not a number") from None
+                raise InputFunctionError(f"input {self.names[i]}: its function returned {v!r} "
+                                         f"at t = {t:.6g} s, not a number", t) from None
         return buf
 
     @property
@@ -68,7 +74,11 @@ class ReferenceDrive:
         self.buf = np.zeros(law.n_reference)
 
     def __call__(self, t: float) -> np.ndarray:
-        return self.law.reference_vector(t, self.buf)
+        try:
+            return self.law.reference_vector(t, self.buf)
+        except Exception as exc:  # noqa: BLE001 - the user's reference: say what and when
+            raise InputFunctionError(f"the tracking reference raised {type(exc).__name__}: "
+                                     f"{exc} at t = {t:.6g} s", t) from None
 
     @property
     def size(self) -> int:
@@ -103,5 +113,8 @@ def input_drive(mech: Any, inputs: Any) -> ConstantDrive | InputDrive:
     if not any(callable(p) for p in parts):
         return ConstantDrive(np.array(parts, float))
     drive = InputDrive(parts, mech.inputs)
-    drive(0.0)  # a callable that fails says so before the run
+    try:
+        drive(0.0)  # a callable that fails says so before the run
+    except InputFunctionError as exc:
+        raise ModelError(f"{mech.name}: {exc}") from None
     return drive

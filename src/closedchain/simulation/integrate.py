@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from types import SimpleNamespace
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -19,13 +20,21 @@ from typing import Any
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from closedchain.errors import SimulationError
+from closedchain.errors import ModelError, SimulationError
 from closedchain.simulation.closed_loop import ClosedLoop, conditions
 from closedchain.simulation.segments import Segment
 
 #: the run stops when |det D| / prod ||D_i|| of the decoupling matrix, or of
 #: M_B1 (the coupling matrix J M^-1 J^T), falls below this (near-singular).
 HEALTH_MIN = 1e-6
+
+
+class InputFunctionError(ModelError):
+    """A user's input or reference function raised during the run (converted to a stop)."""
+
+    def __init__(self, message: str, t: float) -> None:
+        super().__init__(message)
+        self.t = t
 
 
 class _NonFinite(ArithmeticError):
@@ -160,12 +169,21 @@ def integrate(
         tw = time.perf_counter()
         try:
             sol = solve_ivp(rhs, (seg.ta, seg.tb), x, method=method, t_eval=seg.t_eval, **kw)
-        except _NonFinite as exc:
+        except (_NonFinite, InputFunctionError) as exc:
             res.wall += time.perf_counter() - tw
-            res.failure = SimulationError(
-                f"the right-hand side became non-finite at t = {exc.t:.6g} s (a singular "
-                "configuration or a diverging state); results up to t = "
-                f"{seg.ta:.6g} s are kept", t=exc.t)
+            kept = _up_to(rhs, seg, x, exc.t, method, kw)
+            if kept is not None:
+                res.t.append(kept.t)
+                res.x.append(kept.y.T)
+                res.nfev += kept.nfev
+            t_kept = float(kept.t[-1]) if kept is not None and kept.t.size else seg.ta
+            if isinstance(exc, _NonFinite):
+                msg = (f"the right-hand side became non-finite at t = {exc.t:.6g} s (a "
+                       "singular configuration or a diverging state)")
+            else:
+                msg = str(exc)
+            res.failure = SimulationError(f"{msg}; results up to t = {t_kept:.6g} s are kept",
+                                          t=exc.t)
             break
         res.wall += time.perf_counter() - tw
         res.nfev += sol.nfev
@@ -182,6 +200,28 @@ def integrate(
     return res
 
 
+def _up_to(rhs: Any, seg: Segment, x: np.ndarray, t_fail: float, method: str,
+           kw: dict[str, Any]) -> Any:
+    """The samples of a segment before a failure at ``t_fail``: integrated once more, to
+    the last sample before it (and, if a stage of that run fails too, to the sample before
+    that failure, which is earlier), so that no failing evaluation is reached."""
+    for _ in range(20):
+        before = seg.t_keep[seg.t_keep < t_fail]
+        if not before.size:
+            return None
+        if before.size == 1:  # the failure is before the second sample: keep the start
+            return SimpleNamespace(t=before, y=np.asarray(x, float)[:, None], nfev=0)
+        t_end = float(before[-1])
+        t_eval = before
+        try:
+            sol = solve_ivp(rhs, (seg.ta, t_end), x, method=method, t_eval=t_eval, **kw)
+        except (_NonFinite, InputFunctionError) as exc:
+            t_fail = exc.t
+            continue
+        return sol if sol.status >= 0 else None
+    return None
+
+
 def _stop_reason(cl: ClosedLoop, sol: Any, seg: Segment, count: _Counter,
                  drive_at: Callable[[float], np.ndarray], method: str,
                  subject: str) -> SimulationError | None:
@@ -189,8 +229,8 @@ def _stop_reason(cl: ClosedLoop, sol: Any, seg: Segment, count: _Counter,
         te = float(sol.t_events[0][0]) if sol.t_events[0].size else float(sol.t[-1])
         return SimulationError(
             f"stopped at t = {te:.6g} s after {count.cap} right-hand-side evaluations "
-            "(very fast or stiff dynamics, e.g. huge torques): try --method Radau, a "
-            "looser --rtol, or a shorter duration; the results so far are kept", t=te)
+            "(very fast or stiff dynamics, e.g. huge torques): try the Radau method, a "
+            "looser rtol, or a shorter duration; the results so far are kept", t=te)
     if sol.status == 1 and sol.t_events[0].size:
         te = float(sol.t_events[0][0])
         msg = singularity_message(cl, sol.y_events[0][0], te, drive_at(seg.inside(te)),
@@ -199,6 +239,30 @@ def _stop_reason(cl: ClosedLoop, sol: Any, seg: Segment, count: _Counter,
     if sol.status < 0:
         t_fail = float(sol.t[-1]) if sol.t.size else seg.ta
         return SimulationError(
-            f"the integrator {method} failed at t = {t_fail:.6g} s: {sol.message} (try a "
-            "smaller --rtol/--atol or --method Radau)", t=t_fail)
+            f"the integrator {method} failed at t = {t_fail:.6g} s: "
+            f"{str(sol.message).rstrip('.')}"
+            + _state_report(cl, sol, seg, drive_at)
+            + " (a singular configuration, or a reference the mechanism cannot follow? "
+            "otherwise try tighter tolerances or the Radau method)", t=t_fail)
     return None
+
+
+def _state_report(cl: ClosedLoop, sol: Any, seg: Segment,
+                  drive_at: Callable[[float], np.ndarray]) -> str:
+    """Condition numbers and the largest input at the last state a failed run reached."""
+    if not sol.y.size:
+        return ""
+    x, t = sol.y[:, -1], float(sol.t[-1])
+    drive = drive_at(seg.inside(t))
+    try:
+        cond = conditions(cl, x, drive)
+        out = cl.outputs(x, drive)
+    except (RuntimeError, np.linalg.LinAlgError, FloatingPointError):
+        return ""
+    parts = [f"coupling matrix J M^-1 J^T condition number {cond['coupling']:.3g}"]
+    if "decoupling" in cond:
+        parts.insert(0, f"decoupling matrix condition number {cond['decoupling']:.3g}")
+    n_in = cl.layout.get("u", 0)
+    if n_in:
+        parts.append(f"largest input {np.max(np.abs(out[:n_in])):.3g}")
+    return "; there: " + ", ".join(parts)
