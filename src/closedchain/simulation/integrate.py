@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import math
 import time
-from types import SimpleNamespace
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
