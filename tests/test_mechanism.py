@@ -111,8 +111,8 @@ def test_a_symbol_without_value_is_named():
 
 def test_a_misspelt_constant_name_gets_a_suggestion():
     system, (x, y, ux, uy, force, m, length, g, N, P) = particle_on_circle()
-    with pytest.raises(ModelError, match=r"'gg' names no symbol.*did you mean 'g'"):
-        cc.Mechanism.from_system(system, [force], {m: 1.3, length: 0.7, "g": 9.8, "gg": 1.0})
+    with pytest.raises(ModelError, match=r"no value for the symbol g\b.*'gg': a typo"):
+        cc.Mechanism.from_system(system, [force], {m: 1.3, length: 0.7, "gg": 9.8})
 
 
 def test_an_input_missing_from_the_loads_is_named():
@@ -380,11 +380,12 @@ def test_a_massless_body_is_refused_naming_its_speed():
         cc.Mechanism.from_system(system, [force], {m: 0.0, length: 0.7, g: 9.8})
 
 
-def test_stray_and_repeated_constants_are_refused_and_a_single_input_is_accepted():
+def test_unused_constants_are_ignored_repeated_ones_refused_a_single_input_accepted():
     system, (x, y, ux, uy, force, m, length, g, N, P) = particle_on_circle()
-    zeta = sp.Symbol("zeta")
-    with pytest.raises(ModelError, match=r"'zeta' names no symbol"):
-        cc.Mechanism.from_system(system, [force], {m: 1.3, length: 0.7, g: 9.8, zeta: 1.0})
+    zeta = sp.Symbol("zeta")  # one constants dict may serve several systems
+    mech = cc.Mechanism.from_system(system, [force], {m: 1.3, length: 0.7, g: 9.8, zeta: 1.0,
+                                                      "k_spring": 3.0})
+    assert set(mech.parameters) == {"m", "L", "g"}
     with pytest.raises(ModelError, match=r"g is given twice"):
         cc.Mechanism.from_system(system, [force], {m: 1.3, length: 0.7, g: 9.8, "g": 1.0})
     mech = cc.Mechanism.from_system(system, force, {m: 1.3, length: 0.7, g: 9.8})

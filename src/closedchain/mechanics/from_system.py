@@ -318,24 +318,22 @@ def _validate(spec: _Spec, consts: dict[Any, float], t: Any) -> None:
         else:
             missing.append(sym)
     if missing:
+        import difflib
+
         names = ", ".join(str(s) for s in missing)
+        unused = [str(k) for k in consts if k not in free and str(k) not in
+                  {str(sym) for sym in free}]
+        close = difflib.get_close_matches(str(missing[0]), unused, n=1)
+        hint = f" (constants has '{close[0]}': a typo?)" if close else ""
         raise ModelError(f"{spec.name}: no value for the symbol{'s' if len(missing) > 1 else ''} "
                          f"{names}: give {'them' if len(missing) > 1 else 'it'} in "
-                         f"constants={{...}}")
+                         f"constants={{...}}{hint}")
     twice = sorted(str(sym) for sym in free if sym in consts and str(sym) in by_name)
     if twice:
         raise ModelError(f"{spec.name}: constants: {twice[0]} is given twice (as a symbol and "
                          "as a name)")
-    known = free | spec.inert  # a value for the ground's mass is harmless, not a typo
-    stray = [k for k in by_name if k not in {str(sym) for sym in known}]
-    stray += [str(k) for k in consts if not isinstance(k, str) and k not in known]
-    if stray:
-        import difflib
-
-        close = difflib.get_close_matches(stray[0], [str(sym) for sym in free], n=1)
-        hint = f" (did you mean '{close[0]}'?)" if close else ""
-        raise ModelError(f"{spec.name}: constants: '{stray[0]}' names no symbol of the "
-                         f"system{hint}")
+    # constants the system does not use are ignored (one dict may serve several systems);
+    # a misspelt key leaves its symbol without a value, which is reported above
     spec.constants = sorted(values, key=str)
     spec.values = [values[sym] for sym in spec.constants]
     for i, h in enumerate(spec.hol):
