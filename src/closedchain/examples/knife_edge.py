@@ -122,14 +122,9 @@ def run(mech: Any = None, *, method: str = "DOP853", rtol: float = 1e-9, atol: f
 
 def main(out: str | None = None) -> Any:
     """Run the default simulation, print its figures, write the files into ``out``."""
-    traj = run()
-    s = traj.summary()
-    print(f"{traj.mechanism.name}: {s['n_samples']} samples to t = {s['t_end']:g} s, "
-          f"{s['n_rhs_evaluations']} rhs evaluations, max |c| {s['max_constraint_residual']:.2e}")
-    if out is not None:
-        traj.save(out)
-        traj.plot(out)
-    return traj
+    from closedchain.examples._report import report
+
+    return report(run(), out)
 
 
 if __name__ == "__main__":  # pragma: no cover

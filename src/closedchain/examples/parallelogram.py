@@ -163,18 +163,13 @@ def run(mech: Any = None, *, method: str = "DOP853", rtol: float = 1e-9, atol: f
 
 def main(out: str | None = None) -> Any:
     """Run the default simulation, print its figures, write the files into ``out``."""
+    from closedchain.examples._report import report
+
     traj = run()
-    s = traj.summary()
     theta = traj.q[:, 0]
-    print(f"{traj.mechanism.name}: {s['n_samples']} samples to t = {s['t_end']:g} s, "
-          f"{s['n_rhs_evaluations']} rhs evaluations, max |c| {s['max_constraint_residual']:.2e}")
-    print(f"  crank angle from {theta.min():.3f} to {theta.max():.3f} rad "
-          f"(dead centres at 0 and -pi); max |lambda| "
-          f"{np.max(np.abs(traj.constraint_forces)):.3g} N (minimum-norm)")
-    if out is not None:
-        traj.save(out)
-        traj.plot(out)
-    return traj
+    return report(traj, out, f"crank angle from {theta.min():.3f} to {theta.max():.3f} rad "
+                  f"(dead centres at 0 and -pi); max |lambda| "
+                  f"{np.max(np.abs(traj.constraint_forces)):.3g} N (minimum-norm)")
 
 
 if __name__ == "__main__":  # pragma: no cover

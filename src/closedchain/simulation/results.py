@@ -185,24 +185,31 @@ class SimulationResult:
 
     def save(self, out_dir: str | Path) -> dict[str, Path]:
         """Write ``trajectory.csv`` and ``summary.json`` into ``out_dir`` (atomically)."""
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
         names, data = self.columns()
-        buf = io.StringIO()
-        writer = csv.writer(buf, lineterminator="\n")
-        writer.writerow(names)
-        for row in data:
-            writer.writerow([repr(float(v)) for v in row])
-        paths = {"trajectory": out / "trajectory.csv", "summary": out / "summary.json"}
-        write_atomic(paths["trajectory"], buf.getvalue())
-        write_atomic(paths["summary"], json.dumps(self.summary(), indent=2) + "\n")
-        return paths
+        return save_run(out_dir, names, data, self.summary())
 
     def plot(self, out_dir: str | Path | None = None, **kw: Any) -> dict[str, Any]:
         """The paper's figures (see :mod:`closedchain.plotting`)."""
         from closedchain.plotting import plot_all
 
         return plot_all(self, out_dir, **kw)
+
+
+def save_run(out_dir: str | Path, names: list[str], data: np.ndarray,
+             summary: dict[str, Any]) -> dict[str, Path]:
+    """``trajectory.csv`` (a header row, then one row per sample, every float exact) and
+    ``summary.json`` in ``out_dir``, each written atomically."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(names)
+    for row in data:
+        writer.writerow([repr(float(v)) for v in row])
+    paths = {"trajectory": out / "trajectory.csv", "summary": out / "summary.json"}
+    write_atomic(paths["trajectory"], buf.getvalue())
+    write_atomic(paths["summary"], json.dumps(summary, indent=2) + "\n")
+    return paths
 
 
 def _finite_or_none(v: float) -> float | None:

@@ -10,17 +10,12 @@ Both are written atomically (mechanism.md).
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from closedchain.cache import write_atomic
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,6 +129,7 @@ class Trajectory:
     def summary(self) -> dict[str, Any]:
         """The summary.json content."""
         from closedchain import __version__
+        from closedchain.simulation.results import _finite_or_none
 
         m = self.mechanism
         err = self.tracking_error
@@ -167,25 +163,13 @@ class Trajectory:
 
     def save(self, out_dir: str | Path) -> dict[str, Path]:
         """Write ``trajectory.csv`` and ``summary.json`` into ``out_dir`` (atomically)."""
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
+        from closedchain.simulation.results import save_run
+
         names, data = self.columns()
-        buf = io.StringIO()
-        writer = csv.writer(buf, lineterminator="\n")
-        writer.writerow(names)
-        for row in data:
-            writer.writerow([repr(float(v)) for v in row])
-        paths = {"trajectory": out / "trajectory.csv", "summary": out / "summary.json"}
-        write_atomic(paths["trajectory"], buf.getvalue())
-        write_atomic(paths["summary"], json.dumps(self.summary(), indent=2) + "\n")
-        return paths
+        return save_run(out_dir, names, data, self.summary())
 
     def plot(self, out_dir: str | Path | None = None, **kw: Any) -> dict[str, Any]:
         """Time histories (and a stick figure where the mechanism declares points)."""
         from closedchain.plotting import plot_mechanism
 
         return plot_mechanism(self, out_dir, **kw)
-
-
-def _finite_or_none(v: float) -> float | None:
-    return None if v is None or not math.isfinite(v) else float(v)
