@@ -420,3 +420,24 @@ def test_consistent_state_from_a_guess_far_from_the_closure_stays_near_it(fb):
     np.testing.assert_allclose(gap, 0.0, atol=1e-12)
     assert np.max(np.abs(q - guess)) < 0.5
     np.testing.assert_array_equal(u, 0.0)  # at rest: the speeds need no change
+
+
+def test_the_robots_fast_reference_drive_fills_the_laws_layout():
+    """The robot adapter fills w(t) in place (S3's hot path); it must equal the general
+    tracking law's layout of the same reference (y, y', y'' per TCP coordinate, then y3)."""
+    from closedchain.simulation.scenario import S3
+    from closedchain.simulation.simulate import (
+        RobotReferenceDrive,
+        _prepare_run,
+        build_closed_loop,
+        robot_outputs,
+        robot_reference,
+    )
+
+    params = cc.default_parameters()
+    prep = _prepare_run(params, S3, 1e-3, True)
+    cl = build_closed_loop(params, controller_outputs=robot_outputs(params))
+    law = cl.tracking.with_reference(robot_reference(prep.reference, prep.steps, 1))
+    fast = RobotReferenceDrive(prep.reference, prep.steps, cl.tracking.n_reference)
+    for t in (0.0, 0.3, 1.1, 1.999, 2.0, 2.7, 3.5):
+        np.testing.assert_array_equal(fast(t), law.reference_vector(t))

@@ -20,6 +20,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import casadi as ca
@@ -130,7 +131,7 @@ def _sympy_output(expr: Any, mech: Any, name: str, i: int) -> Output:
 
 
 @dataclass(frozen=True, eq=False)
-class TrackingLaw:
+class TrackingLaw:  # (frozen, yet cached_property needs __dict__: dataclass keeps it)
     """A :class:`Tracking` made concrete for one mechanism: the linearization and ``w(t)``."""
 
     spec: Tracking
@@ -157,12 +158,16 @@ class TrackingLaw:
         """``w(t)``: per output ``y_ref, y_ref', ..., y_ref^(rho)`` (just ``y_ref`` at rho 0)."""
         w = np.empty(self.n_reference) if out is None else out
         ref = self.reference(t)
-        pos = 0
-        for i, rho in enumerate(self.relative_degrees):
-            for k in range(rho + 1):
-                w[pos] = ref[k][i]
-                pos += 1
+        for k, (positions, outputs) in enumerate(self._layout):
+            w[positions] = np.asarray(ref[k])[outputs]
         return w
+
+    @cached_property
+    def _layout(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """For each derivative order k: where in ``w`` it goes, and for which outputs."""
+        starts = np.cumsum([0, *(r + 1 for r in self.relative_degrees)])[:-1]
+        rho = np.array(self.relative_degrees)
+        return [(starts[rho >= k] + k, np.flatnonzero(rho >= k)) for k in range(self.order + 1)]
 
     def reference_values(self, t: float) -> np.ndarray:
         """``y_ref(t)`` for each output."""

@@ -45,7 +45,7 @@ from closedchain.simulation.core import (  # noqa: F401 - the robot's settings, 
     MAX_SAMPLES,
     METHODS,
 )
-from closedchain.simulation.drive import ConstantDrive, ReferenceDrive
+from closedchain.simulation.drive import ConstantDrive
 from closedchain.simulation.integrate import HEALTH_MIN, Progress, integrate
 from closedchain.simulation.reference import Path, QuinticTimeLaw, Reference
 from closedchain.simulation.results import SimulationResult
@@ -251,6 +251,36 @@ def robot_reference(reference: Reference, steps: Sequence[tuple[float, float]],
     return ref
 
 
+class RobotReferenceDrive:
+    """``w(t)`` of the robot's TCP controller, filled in place (the hot path of S3).
+
+    The same vector as ``TrackingLaw.reference_vector`` of :func:`robot_reference`
+    (``y, y', y''`` of the TCP's x and y, then the extra outputs, the first stepping with
+    the prestress), without building arrays at every right-hand-side evaluation; the
+    layout is that of the relative degrees (2, 2, 0, ...) that :func:`build_closed_loop`
+    checks.
+    """
+
+    def __init__(self, reference: Reference, steps: Sequence[tuple[float, float]],
+                 size: int) -> None:
+        self.reference = reference
+        self.steps = tuple(steps)
+        self.buf = np.zeros(size)
+
+    def __call__(self, t: float) -> np.ndarray:
+        y, dy, ddy = self.reference(t)
+        w = self.buf
+        w[0], w[1], w[2] = y[0], dy[0], ddy[0]
+        w[3], w[4], w[5] = y[1], dy[1], ddy[1]
+        if w.size > 6:
+            value = 0.0
+            for ts, v in self.steps:
+                if t >= ts:
+                    value = v
+            w[6] = value
+        return w
+
+
 def simulate(
     target: Mechanism | Scenario | str = "paper",
     params: RobotParameters | None = None,
@@ -378,8 +408,7 @@ def _simulate_robot(
     if cl.tracking is None:
         drive: Any = ConstantDrive(u_const)
     else:
-        ref = robot_reference(prep.reference, prep.steps, n_extra)
-        drive = ReferenceDrive(cl.tracking.with_reference(ref))
+        drive = RobotReferenceDrive(prep.reference, prep.steps, cl.tracking.n_reference)
         breaks += list(prep.reference.breakpoints)
     segs = seg_mod.segments(sc.duration, dt, breaks)
     prog = Progress(progress, sc.duration)
