@@ -82,8 +82,8 @@ class _Spec:
     def key(self) -> str:
         import sympy as sp
 
-        h = hashlib.sha256(f"{_FORMAT}/{__version__}/{cache.source_fingerprint(__name__)}"
-                           .encode())
+        code = cache.source_fingerprint(__name__, "closedchain.descriptor.compile")
+        h = hashlib.sha256(f"{_FORMAT}/{__version__}/{code}".encode())
         for label, expr in self.ingredients:
             h.update(label.encode())
             h.update(sp.srepr(expr).encode())
