@@ -115,25 +115,23 @@ def settle_time(feedback: CouplingFeedback) -> float:
 
 
 def sample_outputs(cl: ClosedLoop, t: np.ndarray, x: np.ndarray,
-                   drive: Callable[[float], np.ndarray]) -> np.ndarray:
-    """The ``outputs`` vector at every sample (inputs right-continuous at the sample times)."""
+                   drive: Callable[[float], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The ``outputs`` vector and the drive at every sample (inputs right-continuous there)."""
     out = np.zeros((t.size, sum(cl.layout.values())))
+    drives = np.zeros((t.size, cl.drive_size))
     for k in range(t.size):
-        out[k] = cl.outputs(x[k], drive(t[k]))
-    return out
+        drives[k] = drive(t[k])
+        out[k] = cl.outputs(x[k], drives[k])
+    return out, drives
 
 
-def reference_columns(cl: ClosedLoop, drive_values: Callable[[float], np.ndarray],
-                      t: np.ndarray) -> np.ndarray | None:
-    """``y_ref`` of every tracked output at every sample (from the reference vector)."""
+def reference_columns(cl: ClosedLoop, drives: np.ndarray) -> np.ndarray | None:
+    """``y_ref`` of every tracked output at every sample (from the sampled reference vector)."""
     law = cl.tracking
     if law is None:
         return None
-    pos, idx = 0, []
-    for rho in law.relative_degrees:
-        idx.append(pos)
-        pos += rho + 1
-    return np.array([drive_values(tk)[idx] for tk in t]).reshape(t.size, len(idx))
+    starts = np.cumsum([0, *(rho + 1 for rho in law.relative_degrees)])[:-1]
+    return drives[:, starts]
 
 
 def _check_closed_loop(cl: ClosedLoop, mech: Any, controller: Tracking | None) -> None:
@@ -233,7 +231,7 @@ def simulate_mechanism(
     integ = integrate(cl, segs, x0, drive, method=method, rtol=rtol, atol=atol,
                       max_rhs=max_rhs, progress=prog)
     prog.close()
-    traj = _trajectory(mech, cl, integ, x0, drive, segs, build_time, {
+    traj = _trajectory(mech, cl, integ, x0, drive, build_time, {
         "method": method, "rtol": rtol, "atol": atol, "dt": dt, "duration": duration,
         "breakpoints": [0.0] + [s.tb for s in segs], "health_min": HEALTH_MIN,
     }, driven=controller is not None or _driven(drive_in))
@@ -251,13 +249,13 @@ def _driven(drive: Any) -> bool:
 
 
 def _trajectory(mech: Any, cl: ClosedLoop, integ: Integration, x0: np.ndarray,
-                drive: Callable[[float], np.ndarray], segs: list[seg_mod.Segment],
-                build_time: float, settings: dict[str, Any], *, driven: bool) -> Trajectory:
+                drive: Callable[[float], np.ndarray], build_time: float,
+                settings: dict[str, Any], *, driven: bool) -> Trajectory:
     n_state = x0.size
     tt, xx = integ.samples(n_state)
-    out = sample_outputs(cl, tt, xx, drive)
+    out, drives = sample_outputs(cl, tt, xx, drive)
     pieces = cl.split_outputs(out)
-    refs = reference_columns(cl, drive, tt)
+    refs = reference_columns(cl, drives)
     fb = cl.feedback
     cda = fb.cda
     consistent, c0 = start_residual(fb, x0)

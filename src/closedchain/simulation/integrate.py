@@ -86,15 +86,20 @@ class Integration:
 
 def singularity_message(cl: ClosedLoop, x: np.ndarray, t: float, drive: np.ndarray,
                         subject: str = "mechanism") -> str:
-    cond = conditions(cl, x, drive)
+    parts = _condition_parts(conditions(cl, x, drive))
+    return (f"near-singular configuration at t = {t:.6g} s: " + ", ".join(parts)
+            + f" (the {subject} approaches a singularity; change the path or the start)")
+
+
+def _condition_parts(cond: dict[str, float]) -> list[str]:
+    """The condition numbers of :func:`~closedchain.simulation.closed_loop.conditions`, in words."""
     parts = [f"coupling matrix J M^-1 J^T condition number {cond['coupling']:.3g}"]
     if cond.get("row_size", 1.0) < 1e-3:
         parts.append(f"a closure's row of it at {cond['row_size']:.2g} of its size on N "
                      "(its Jacobian vanishes)")
     if "decoupling" in cond:
         parts.insert(0, f"decoupling matrix condition number {cond['decoupling']:.3g}")
-    return (f"near-singular configuration at t = {t:.6g} s: " + ", ".join(parts)
-            + f" (the {subject} approaches a singularity; change the path or the start)")
+    return parts
 
 
 class _Counter:
@@ -259,9 +264,7 @@ def _state_report(cl: ClosedLoop, sol: Any, seg: Segment,
         out = cl.outputs(x, drive)
     except (RuntimeError, np.linalg.LinAlgError, FloatingPointError):
         return ""
-    parts = [f"coupling matrix J M^-1 J^T condition number {cond['coupling']:.3g}"]
-    if "decoupling" in cond:
-        parts.insert(0, f"decoupling matrix condition number {cond['decoupling']:.3g}")
+    parts = _condition_parts(cond)
     n_in = cl.layout.get("u", 0)
     if n_in:
         parts.append(f"largest input {np.max(np.abs(out[:n_in])):.3g}")

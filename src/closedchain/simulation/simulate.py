@@ -422,7 +422,7 @@ def _simulate_robot(
         "breakpoints": [0.0] + [s.tb for s in segs],
         "notes": prep.notes,
     }
-    traj = core._trajectory(cl.mechanism, cl, integ, prep.x0, drive, segs, build_time,
+    traj = core._trajectory(cl.mechanism, cl, integ, prep.x0, drive, build_time,
                             settings, driven=cl.tracking is not None or bool(np.any(u_const)))
     result = SimulationResult.from_trajectory(
         traj, params=params, scenario=sc, n_extra=n_extra,
