@@ -47,7 +47,8 @@ def test_simulate_torque_writes_contract(tmp_path, capsys):
     assert summary["energy_drift_rel"] is None  # torques act
     # consistent start: residual at round-off over the whole run (1e-10 m, robot.md S1)
     assert summary["max_constraint_residual"] < 1e-10
-    assert summary["solver"]["method"] == "DOP853"
+    assert summary["solver"]["method"] == "CVODES"
+    assert summary["solver"]["rtol"] == 1e-11  # CVODES' default tolerances
 
 
 def test_simulate_free_energy(tmp_path):

@@ -143,12 +143,13 @@ def test_free_motion_matches_sympy_reduced_kane(mech3_alt):
     mech = mech3_alt
     q0, u0 = ex3.pose_state(mech, (0.011, -0.007, 0.05), (0.08, -0.05, 0.9), **ALT)
     duration = 0.5
-    run = cc.simulate(mech, duration=duration, q=q0, u=u0, rtol=1e-10, atol=1e-12, dt=0.01)
+    run = cc.simulate(mech, duration=duration, q=q0, u=u0, dt=0.01)  # CVODES, rtol 1e-11
     # the residuals: a consistent start stays on N up to round-off of the closures
-    # (lengths ~0.3 m: ~1e-16 m per evaluation; 1e-12 leaves the integrator's share)
+    # (lengths ~0.3 m: ~1e-16 m per evaluation) and the integrator's error, which the
+    # coupling poles damp: a few atol = 1e-13 m; 1e-12 leaves a margin
     assert np.max(np.abs(run.residuals)) < 1e-12
     # kinetic energy: no gravity, no input, so it is the conserved energy; the integrator's
-    # relative local error is <= rtol = 1e-10 per step over ~100 steps -> <= 1e-8
+    # relative local error is <= rtol = 1e-11 per step over ~100 steps -> <= 1e-8
     ke = run.declared["kinetic_energy"][:, 0]
     assert ke[0] > 1e-3
     assert np.ptp(ke) / ke[0] < 1e-8
@@ -165,7 +166,7 @@ def test_free_motion_matches_sympy_reduced_kane(mech3_alt):
     # the motion is non-trivial: the platform turns by > 0.4 rad and its speed changes
     assert np.ptp(run.q[:, mech.coordinates.index("phi")]) > 0.4
     assert np.ptp(run.u[:, mech.speeds.index("vx")]) > 1e-3
-    # both integrations at rtol <= 1e-10 of states ~1 (rad, rad/s): agreement <= 1e-7 (brief)
+    # both integrations at rtol <= 1e-11 of states ~1 (rad, rad/s): agreement <= 1e-7 (brief)
     err = np.max(np.abs(ref.y.T - run.x[:, order]))
     assert err < 1e-7
 

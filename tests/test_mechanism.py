@@ -361,14 +361,16 @@ def test_the_papers_controller_is_one_instance_of_tracking():
                        reference=robot_reference(prep.reference, prep.steps, 1),
                        breakpoints=[2.0, *prep.reference.breakpoints])
     q0, u0 = mech.split(prep.x0)
-    run = cc.simulate(mech, duration=4.0, q=q0, u=u0, controller=ctrl)
+    # the reference is a Python function here: the default CVODES hands the run to
+    # solve_ivp (a note says so); both runs below are DOP853 to compare to round-off
+    run = cc.simulate(mech, duration=4.0, q=q0, u=u0, controller=ctrl, method="DOP853")
     assert run.settings["relative_degrees"] == [2, 2, 0]
     np.testing.assert_allclose(run.inputs.sum(axis=1), np.where(run.t >= 2.0, -10.0, 0.0),
                                atol=1e-9)
     e0 = run.outputs[0, :2] - prep.p_s
     law = double_pole_law(run.t, e0, np.zeros(2), 5.0)
     np.testing.assert_allclose(run.tracking_error[:, :2], law, atol=1e-8)
-    scenario = cc.simulate("paper", params)
+    scenario = cc.simulate("paper", params, method="DOP853")
     np.testing.assert_allclose(run.q, scenario.q, rtol=0, atol=1e-12)
 
 

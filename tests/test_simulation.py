@@ -332,14 +332,15 @@ def test_s2_work_of_the_torques_equals_the_change_of_kinetic_energy():
 
 # --------------------------------------------------------------------------- integrators
 def test_offered_integrators_are_those_of_the_issue():
-    assert set(METHODS) == {"RK45", "DOP853", "Radau", "BDF", "LSODA"}
+    assert set(METHODS) == {"CVODES", "CVODES-BDF", "RK45", "DOP853", "Radau", "BDF", "LSODA"}
+    assert METHODS[0] == "CVODES"  # the default: SUNDIALS on the compiled closed loop
 
 
 @pytest.fixture(scope="module")
 def s3_short_reference(cl_s3):
     """S3 over 1 s (crossing the 0.5 s breakpoint) with DOP853 at rtol 1e-12."""
     return simulate(dataclasses.replace(S3, duration=1.0), closed_loop=cl_s3,
-                    rtol=1e-12, atol=1e-14)
+                    method="DOP853", rtol=1e-12, atol=1e-14)
 
 
 @pytest.fixture(scope="module")
@@ -347,15 +348,17 @@ def cl_s3_jac(params3):
     return build_closed_loop(params3, controller_outputs=robot_outputs(params3), jacobian=True)
 
 
-@pytest.mark.parametrize("method", ["RK45", "DOP853", "Radau", "BDF", "LSODA"])
+@pytest.mark.parametrize("method", ["CVODES", "CVODES-BDF", "RK45", "DOP853", "Radau", "BDF",
+                                    "LSODA"])
 def test_every_integrator_runs_s3_and_agrees_with_the_tight_reference(
     method, cl_s3, cl_s3_jac, s3_short_reference, params3
 ):
     rtol = 1e-7
-    cl = cl_s3_jac if method in ("Radau", "BDF", "LSODA") else cl_s3
+    cl = cl_s3_jac if method in ("CVODES-BDF", "Radau", "BDF", "LSODA") else cl_s3
     res = simulate(dataclasses.replace(S3, duration=1.0), closed_loop=cl, method=method,
                    rtol=rtol, atol=1e-9)
     assert res.settings["method"] == method
+    assert ("SUNDIALS" in res.settings["integrator"]) == method.startswith("CVODES")
     ref = s3_short_reference
     np.testing.assert_array_equal(res.t, ref.t)
     # the error dynamics are exponentially stable (poles -5, -25), so the global error
@@ -412,8 +415,9 @@ def check_contract(result, params, directory, *, reference: bool, torque_free: b
     # summary.json
     assert SUMMARY_KEYS <= set(summary)
     assert summary["parameters"] == json.loads(json.dumps(parameters_to_dict(params)))
-    assert summary["solver"]["method"] == "DOP853"
-    assert summary["solver"]["rtol"] == 1e-9 and summary["solver"]["atol"] == 1e-11
+    assert summary["solver"]["method"] == "CVODES"
+    assert "SUNDIALS" in summary["settings"]["integrator"]
+    assert summary["solver"]["rtol"] == 1e-11 and summary["solver"]["atol"] == 1e-13
     assert summary["scenario"]["name"] == result.scenario.name
     assert isinstance(summary["version"], str) and summary["version"]
     assert isinstance(summary["n_rhs_evaluations"], int) and summary["n_rhs_evaluations"] > 0

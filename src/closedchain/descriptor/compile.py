@@ -78,10 +78,13 @@ class NativeFunction:
 
     def __init__(self, fun: ca.Function, library: Path) -> None:
         self.name = fun.name()
+        self.function = fun
+        self.library = Path(library)
         self._lib = ctypes.CDLL(str(library))
         self._f = getattr(self._lib, self.name)
         self._f.restype = ctypes.c_int
         self._f.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+        self._bulk: Any = None
         n_arg, n_res, n_iw, n_w = fun.sz_arg(), fun.sz_res(), fun.sz_iw(), fun.sz_w()
         self._in = [np.zeros(fun.nnz_in(i)) for i in range(fun.n_in())]
         self._out = [np.zeros(fun.nnz_out(i)) for i in range(fun.n_out())]
@@ -133,6 +136,37 @@ class NativeFunction:
 
         return call
 
+    def many(self, args: Sequence[np.ndarray | None], fixed: dict[int, Any]) -> np.ndarray:
+        """Output 0 at ``n`` points in one compiled call: ``args[i]`` is ``(n, nnz_in(i))``
+        (one row per point) or None for the inputs given once in ``fixed``."""
+        n = next(a.shape[0] for a in args if a is not None)
+        out = np.empty((n, self._out[0].size))
+        if not n:
+            return out
+        keep, base = [], (ctypes.c_void_p * len(self._in))()
+        stride = np.zeros(len(self._in), dtype=np.int64)
+        for i, a in enumerate(args):
+            if a is None:
+                buf = self._in[i]
+                buf[:] = np.ravel(np.asarray(fixed[i], float), order="F")
+            else:
+                buf = np.ascontiguousarray(a, float).reshape(n, -1)
+                if buf.shape[1] != self._in[i].size:
+                    raise ValueError(f"{self.name}: input {i} has {buf.shape[1]} columns, "
+                                     f"expected {self._in[i].size}")
+                stride[i] = buf.shape[1]
+            keep.append(buf)
+            base[i] = buf.ctypes.data
+        bulk = self._bulk
+        if bulk is None:
+            bulk = self._bulk = getattr(self._lib, f"{self.name}_bulk")
+            bulk.restype = ctypes.c_int
+            bulk.argtypes = [ctypes.c_longlong] + [ctypes.c_void_p] * 5
+        if bulk(n, ctypes.addressof(base), stride.ctypes.data, out.ctypes.data,
+                self._ptrs[2], self._ptrs[3]):
+            raise FloatingPointError(f"compiled function {self.name} failed")
+        return out
+
     def __call__(self, *args: Any) -> list[np.ndarray]:
         for buf, value in zip(self._in, args, strict=True):
             buf[:] = np.ravel(value, order="F")
@@ -150,6 +184,8 @@ class VMFunction:
     def __init__(self, fun: ca.Function) -> None:
         self.name = fun.name()
         self._fun = fun
+        self.function = fun
+        self.library = None
 
     def bind(self, fixed: dict[int, Any]) -> Any:
         """Same contract as :meth:`NativeFunction.bind`."""
@@ -168,6 +204,18 @@ class VMFunction:
 
         return call
 
+    def many(self, args: Sequence[np.ndarray | None], fixed: dict[int, Any]) -> np.ndarray:
+        """Same contract as :meth:`NativeFunction.many` (CasADi's map in its VM)."""
+        n = next(a.shape[0] for a in args if a is not None)
+        fun = self._fun
+        if not n:
+            return np.empty((0, fun.nnz_out(0)))
+        ins = [np.asarray(fixed[i], float) if a is None else np.asarray(a, float).T
+               for i, a in enumerate(args)]
+        res = fun.map(n)(*ins)
+        res = res[0] if isinstance(res, tuple) else res
+        return np.array(res).reshape(fun.nnz_out(0), n).T
+
     def __call__(self, *args: Any) -> list[np.ndarray]:
         out = self._fun.call([np.asarray(a, float) for a in args])
         return [np.array(o).ravel() if o.size2() == 1 else np.array(o) for o in out]
@@ -178,6 +226,75 @@ def _densified(fun: ca.Function) -> ca.Function:
     outs = fun.call(ins)
     outs = [ca.densify(o) for o in outs]
     return ca.Function(fun.name(), ins, outs, fun.name_in(), fun.name_out(), {"cse": True})
+
+
+FLAGS = ("-O2", "-shared", "-fPIC", "-fno-math-errno")
+#: what a library holds besides CasADi's code (2: the ``<name>_bulk`` loops)
+_LIBRARY_FORMAT = "2"
+
+
+def compile_library(name: str, functions: Sequence[ca.Function]) -> Path | None:
+    """Generate C for several CasADi functions into one shared library (one compiler run).
+
+    The library is cached on disk under the hash of the functions themselves
+    (their serialization) and the compiler flags; each function keeps its name
+    as its C symbol, with ``jac_<name>`` etc. where a derivative is included, so
+    :func:`casadi.external` finds them.  Returns None without a C compiler, or
+    where the compilation fails.
+    """
+    cc = _compiler()
+    if cc is None:
+        return None
+    digest = hashlib.sha256(f"{_LIBRARY_FORMAT} {' '.join(FLAGS)}".encode())
+    for fun in functions:
+        digest.update(fun.name().encode() + b"\0" + fun.serialize().encode())
+    root = work_dir()
+    library = root / f"{name}-{digest.hexdigest()[:24]}.so"
+    if library.exists():
+        return library
+    with tempfile.TemporaryDirectory(dir=root) as tmp:
+        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        for fun in functions:
+            gen.add(fun)
+        gen.generate(tmp + os.sep)  # a folder prefix: no change of the working directory
+        cfile = Path(tmp) / f"{name}.c"
+        with cfile.open("a") as fh:
+            fh.write("".join(_bulk_source(fun) for fun in functions))
+        tmp_lib = Path(tmp) / "lib.so"
+        proc = subprocess.run([cc, *FLAGS, "-o", str(tmp_lib), str(Path(tmp) / f"{name}.c"),
+                               "-lm"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            return None
+        os.replace(tmp_lib, library)
+    return library
+
+
+def _bulk_source(fun: ca.Function) -> str:
+    """C of ``<name>_bulk``: the function at ``n`` points in one call (output 0 only).
+
+    Input ``i`` of point ``k`` is read at ``base[i] + k * stride[i]`` (stride 0: the
+    same value for every point); output 0 of point ``k`` goes to ``out + k * nnz``.
+    """
+    if fun.n_out() < 1 or not fun.name().isidentifier():
+        return ""
+    name = fun.name()
+    return f"""
+/* closedchain: {name} at n points */
+CASADI_SYMBOL_EXPORT int {name}_bulk(casadi_int n, const casadi_real** base,
+    const casadi_int* stride, casadi_real* out, casadi_int* iw, casadi_real* w) {{
+  const casadi_real* arg[{max(fun.sz_arg(), 1)}];
+  casadi_real* res[{max(fun.sz_res(), 1)}];
+  casadi_int k, i;
+  for (i = 0; i < {max(fun.sz_arg(), 1)}; ++i) arg[i] = 0;
+  for (i = 0; i < {max(fun.sz_res(), 1)}; ++i) res[i] = 0;
+  for (k = 0; k < n; ++k) {{
+    for (i = 0; i < {fun.n_in()}; ++i) arg[i] = base[i] + k * stride[i];
+    res[0] = out + k * {fun.nnz_out(0)};
+    if ({name}(arg, res, iw, w, 0)) return 1;
+  }}
+  return 0;
+}}
+"""
 
 
 def compile_function(
@@ -194,31 +311,25 @@ def compile_function(
         compiler is found and ``CLOSEDCHAIN_NO_COMPILE`` is not set.
     """
     fun = _densified(fun)
-    cc = _compiler()
-    if native is False or cc is None:
+    if native is False or _compiler() is None:
         return VMFunction(fun)
-    flags = ["-O2", "-shared", "-fPIC", "-fno-math-errno"]
-    key = hashlib.sha256((fun.serialize() + " ".join(flags)).encode()).hexdigest()[:24]
-    root = work_dir()
-    library = root / f"{fun.name()}-{key}.so"
-    if not library.exists():
-        with tempfile.TemporaryDirectory(dir=root) as tmp:
-            cfile = f"{fun.name()}.c"
-            cwd = os.getcwd()
-            try:
-                os.chdir(tmp)
-                fun.generate(cfile, {"with_header": False})
-            finally:
-                os.chdir(cwd)
-            tmp_lib = Path(tmp) / "lib.so"
-            proc = subprocess.run(
-                [cc, *flags, "-o", str(tmp_lib), str(Path(tmp) / cfile), "-lm"],
-                capture_output=True,
-                text=True,
-            )
-            if proc.returncode != 0:
-                if native:
-                    raise RuntimeError(f"C compilation failed: {proc.stderr[-2000:]}")
-                return VMFunction(fun)
-            os.replace(tmp_lib, library)
+    library = compile_library(fun.name(), [fun])
+    if library is None:
+        if native:
+            raise RuntimeError(f"C compilation of {fun.name()} failed")
+        return VMFunction(fun)
     return NativeFunction(fun, library)
+
+
+def compile_functions(funs: Sequence[ca.Function], name: str
+                      ) -> tuple[list[NativeFunction | VMFunction], Path | None]:
+    """Several functions compiled into one library (see :func:`compile_library`).
+
+    Returns the callables (each dense, VM fallbacks without a compiler) and the
+    library's path (None for the fallback).
+    """
+    dense = [_densified(f) for f in funs]
+    library = compile_library(name, dense) if _compiler() is not None else None
+    if library is None:
+        return [VMFunction(f) for f in dense], None
+    return [NativeFunction(f, library) for f in dense], library

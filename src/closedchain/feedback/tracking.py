@@ -185,8 +185,19 @@ def _reference_callable(reference: Any, n_out: int) -> Callable[[float], Any]:
     if values.size != n_out:
         raise ModelError(f"Tracking: the set point has {values.size} values for {n_out} "
                          "outputs")
-    zeros = np.zeros(n_out)
-    return lambda t: (values, zeros, zeros, zeros, zeros, zeros, zeros, zeros)
+    return SetPoint(values)
+
+
+class SetPoint:
+    """A constant reference: ``y_ref = values``, every derivative zero."""
+
+    def __init__(self, values: np.ndarray) -> None:
+        self.values = values
+        self._zeros = np.zeros(values.size)
+
+    def __call__(self, t: float) -> tuple[np.ndarray, ...]:
+        z = self._zeros
+        return (self.values, z, z, z, z, z, z, z)
 
 
 def tracking_law(tracking: Tracking, mech: Any, feedback: CouplingFeedback) -> TrackingLaw:

@@ -21,7 +21,9 @@ def _positive_float(text: str) -> float:
 
 
 def add_commands(add: Any) -> None:
-    from closedchain.simulation.simulate import (
+    from closedchain.simulation.core import (
+        COMPILED_ATOL,
+        COMPILED_RTOL,
         DEFAULT_ATOL,
         DEFAULT_DT,
         DEFAULT_METHOD,
@@ -31,11 +33,15 @@ def add_commands(add: Any) -> None:
 
     def integrator_options(p: argparse.ArgumentParser) -> None:
         p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD,
-                       help=f"solve_ivp method (default {DEFAULT_METHOD})")
-        p.add_argument("--rtol", type=_positive_float, default=DEFAULT_RTOL,
-                       help=f"relative tolerance (default {DEFAULT_RTOL:g})")
-        p.add_argument("--atol", type=_positive_float, default=DEFAULT_ATOL,
-                       help=f"absolute tolerance (default {DEFAULT_ATOL:g})")
+                       help=f"integrator (default {DEFAULT_METHOD}: SUNDIALS CVODES on the "
+                       "compiled closed loop; CVODES-BDF for stiff runs; the others are "
+                       "scipy's solve_ivp)")
+        p.add_argument("--rtol", type=_positive_float, default=None,
+                       help=f"relative tolerance (default {COMPILED_RTOL:g} for CVODES, "
+                       f"{DEFAULT_RTOL:g} for solve_ivp's methods)")
+        p.add_argument("--atol", type=_positive_float, default=None,
+                       help=f"absolute tolerance (default {COMPILED_ATOL:g} for CVODES, "
+                       f"{DEFAULT_ATOL:g} for solve_ivp's methods)")
         p.add_argument("--dt", type=_positive_float, default=DEFAULT_DT,
                        help=f"output sample period in s (default {DEFAULT_DT:g})")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")

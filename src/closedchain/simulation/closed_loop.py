@@ -8,12 +8,16 @@ reference vector ``w`` -- compiled to C and bound to the mechanism's
 parameters and the gains:
 
 * ``rhs``: the closed-loop vector field (the hot path);
-* ``outputs``: inputs, constraint forces ``x2 = r11 + f1 u``, residuals
-  ``c``, tracked outputs and the mechanism's declared outputs, in one vector
-  (``layout`` names its pieces);
+* ``outputs``: inputs, constraint forces ``x2 = r11 + f1 u``, tracked outputs
+  and the health (``drive_layout`` names the pieces); ``state_outputs``: the
+  residuals ``c`` and the mechanism's declared outputs (``state_layout``);
 * ``health``: the smallest ``|det| / prod ||row||`` of the coupling matrix
   ``M_B1`` and of the decoupling matrix: 0 where either is singular;
 * ``jac``: ``d rhs / dx`` for the implicit integrators.
+
+All of them live in one compiled library, so that the compiled integrator
+(:mod:`~closedchain.simulation.compiled`) and the bulk evaluation of the
+samples call them as :func:`casadi.external` functions, with no Python per step.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from closedchain.descriptor.compile import compile_function
+from closedchain.descriptor.compile import compile_functions
 from closedchain.feedback.coupling import CouplingFeedback
 from closedchain.feedback.linearization import IOLinearization, hadamard_ratio
 from closedchain.feedback.tracking import TrackingLaw
@@ -55,6 +59,41 @@ class ClosedLoop:
     build_time_s: float = 0.0
     drive_size: int = 0
     model: Any = None  # the producer's own model (the robot's RobotModel), if any
+    #: the compiled functions of ``(x, drive, p, alpha[, kappa])`` by name (before binding)
+    compiled: Mapping[str, Any] = field(default_factory=dict, repr=False)
+    #: the values of the bound inputs, by input position (``p``, ``alpha``, ``kappa``)
+    fixed: Mapping[int, Any] = field(default_factory=dict, repr=False)
+    #: the shared library holding the compiled functions (None: CasADi's VM)
+    library: Any = None
+    #: pieces of ``cc_drive_out`` (``u, F[, y], health``) and of ``cc_state_out``
+    #: (``c`` and the declared outputs)
+    drive_layout: Mapping[str, int] = field(default_factory=dict)
+    state_layout: Mapping[str, int] = field(default_factory=dict)
+    #: ``x -> [c; declared]`` (bound to the parameters)
+    state_outputs: Callable[..., np.ndarray] | None = field(default=None, repr=False)
+    #: what this process built on top (integrators per grid, maps): see :meth:`memo`
+    _memo: dict[Any, Any] = field(default_factory=dict, repr=False)
+
+    def memo(self, key: Any, build: Callable[[], Any], limit: int = 64) -> Any:
+        """``build()`` once per ``key`` for this closed loop (at most ``limit`` kept)."""
+        hit = self._memo.get(key)
+        if hit is None:
+            if len(self._memo) >= limit:
+                self._memo.pop(next(iter(self._memo)))
+            hit = self._memo[key] = build()
+        return hit
+
+    def function(self, name: str) -> ca.Function:
+        """The compiled function ``name`` as a CasADi function (native where compiled).
+
+        Derivatives come from the library where it holds them (``jac_cc_rhs``), else by
+        finite differences (which the explicit integrators never ask for).
+        """
+        def build() -> ca.Function:
+            if self.library is not None:
+                return ca.external(name, str(self.library), {"enable_fd": True})
+            return self.compiled[name].function
+        return self.memo(("function", name), build)
 
     @property
     def controller(self) -> IOLinearization | None:
@@ -158,7 +197,13 @@ def build_closed_loop_of(
     jacobian: bool = False,
     model: Any = None,
 ) -> ClosedLoop:
-    """Generate and compile the closed loop of ``mech`` under ``feedback`` (and ``tracking``)."""
+    """Generate and compile the closed loop of ``mech`` under ``feedback`` (and ``tracking``).
+
+    One C library (one compiler run, cached on disk) holds every function: ``cc_rhs``
+    (and ``jac_cc_rhs`` with ``jacobian``), ``cc_health``, ``cc_drive_out`` (inputs,
+    constraint forces, tracked outputs, health: they need the drive) and ``cc_state_out``
+    (residuals and declared outputs: functions of the state alone).
+    """
     t0 = time.perf_counter()
     s = feedback.system
     x, p, alpha = s.x, s.p, feedback.alpha
@@ -181,24 +226,38 @@ def build_closed_loop_of(
     forces = feedback.r11 + ca.mtimes(feedback.f1, u_expr)
     names = tuple(scalar_declared(mech) if declared is None else declared)
     declared_exprs = [mech.declared_outputs[k] for k in names]
-    outs = [u_expr, forces, s.c, *tracked, *declared_exprs, health]
-    layout = {"u": s.n_inputs, "F": s.n_fictitious, "c": s.n_constraints}
+    drive_layout = {"u": s.n_inputs, "F": s.n_fictitious}
     if tracked:
-        layout["y"] = tracked[0].numel()
+        drive_layout["y"] = tracked[0].numel()
+    drive_layout["health"] = 1
+    state_layout = {"c": s.n_constraints}
     for k, e in zip(names, declared_exprs, strict=True):
-        layout[k] = e.numel()
+        state_layout[k] = e.numel()
+    layout = {"u": s.n_inputs, "F": s.n_fictitious, "c": s.n_constraints}
+    layout.update({k: v for k, v in drive_layout.items() if k == "y"})
+    layout.update({k: v for k, v in state_layout.items() if k != "c"})
     layout["health"] = 1
-    f_rhs = compile_function(ca.Function("cc_rhs", ins, [xdot]))
-    f_out = compile_function(ca.Function("cc_outputs", ins, [ca.vertcat(*outs)]))
-    f_health = compile_function(ca.Function("cc_health", ins, [health]))
-    f_jac = None
-    if jacobian:
-        f_jac = compile_function(ca.Function("cc_jac", ins, [ca.jacobian(xdot, x)])).bind(fixed)
+    flat = [ca.reshape(e, e.numel(), 1) for e in declared_exprs]
+    f_rhs_sx = ca.Function("cc_rhs", ins, [xdot])
+    funs = [
+        f_rhs_sx,
+        ca.Function("cc_health", ins, [health]),
+        ca.Function("cc_drive_out", ins, [ca.vertcat(u_expr, forces, *tracked, health)]),
+        ca.Function("cc_state_out", [x, p], [ca.vertcat(s.c, *flat)]),
+    ]
+    if jacobian:  # dense for solve_ivp; jac_cc_rhs (CasADi's naming) for CVODES' Newton
+        funs += [ca.Function("cc_jac", ins, [ca.jacobian(xdot, x)]), f_rhs_sx.jacobian()]
+    compiled, library = compile_functions(funs, "cc_loop" + ("_jac" if jacobian else ""))
+    f_rhs, f_health, f_drive, f_state = compiled[:4]
     return ClosedLoop(
         mechanism=mech, feedback=feedback, tracking=tracking,
-        rhs=f_rhs.bind(fixed), jac=f_jac, outputs=f_out.bind(fixed),
-        health=f_health.bind(fixed), layout=layout, declared=names,
-        build_time_s=time.perf_counter() - t0, drive_size=int(drive.numel()), model=model,
+        rhs=f_rhs.bind(fixed), jac=compiled[4].bind(fixed) if jacobian else None,
+        outputs=f_drive.bind(fixed), health=f_health.bind(fixed), layout=layout,
+        declared=names, build_time_s=time.perf_counter() - t0,
+        drive_size=int(drive.numel()), model=model,
+        compiled={f.name: f for f in compiled}, fixed=fixed, library=library,
+        drive_layout=drive_layout, state_layout=state_layout,
+        state_outputs=f_state.bind({1: s.p_value}),
     )
 
 

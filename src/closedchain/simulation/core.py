@@ -26,16 +26,33 @@ from closedchain.feedback.coupling import CouplingFeedback, coupling_feedback
 from closedchain.feedback.tracking import Tracking, tracking_law
 from closedchain.simulation import segments as seg_mod
 from closedchain.simulation.closed_loop import ClosedLoop, build_closed_loop_of
+from closedchain.simulation.compiled import (
+    COMPILED_METHODS,
+    FALLBACK_METHOD,
+    CompiledDrive,
+    integrate_compiled,
+)
 from closedchain.simulation.drive import ReferenceDrive, input_drive
 from closedchain.simulation.integrate import HEALTH_MIN, Integration, Progress, integrate
+from closedchain.simulation.loop_cache import cached_closed_loop
+from closedchain.simulation.samples import Samples
 from closedchain.simulation.trajectory import Trajectory
 
-METHODS = ("RK45", "DOP853", "Radau", "BDF", "LSODA")
-#: defaults: DOP853 at rtol 1e-9 / atol 1e-11 keeps the coupling errors on their
-#: analytic decay law to ~1e-8 relative and the residual at ~1e-12 m (robot.md).
-DEFAULT_METHOD = "DOP853"
+#: the compiled CVODES methods, then scipy's solve_ivp methods
+METHODS = (*COMPILED_METHODS, "RK45", "DOP853", "Radau", "BDF", "LSODA")
+#: the methods that use the Jacobian d rhs / dx
+IMPLICIT_METHODS = ("CVODES-BDF", "Radau", "BDF", "LSODA")
+DEFAULT_METHOD = "CVODES"
+#: default tolerances of solve_ivp's methods: DOP853 at rtol 1e-9 / atol 1e-11 keeps the
+#: coupling errors on their analytic decay law to ~1e-8 relative and the residual at
+#: ~1e-13 m (robot.md)
 DEFAULT_RTOL = 1e-9
 DEFAULT_ATOL = 1e-11
+#: default tolerances of the CVODES methods: Adams' error at a given tolerance is about
+#: 1e4 times DOP853's (benchmarks/README.md), so two decades tighter give the same
+#: accuracy (S1: TCP 2e-12 m, residual 3e-12 m), at no extra cost in evaluations
+COMPILED_RTOL = 1e-11
+COMPILED_ATOL = 1e-13
 DEFAULT_DT = 1e-3
 DEFAULT_COUPLING_POLES = (-25.0, -25.0)
 #: most output samples a run may write (10 million rows is about 3 GB of CSV)
@@ -48,6 +65,14 @@ CONSISTENT_TOL = 1e-10
 #: the residuals count as settled after this many time constants of the
 #: slowest coupling pole (0.5 s at -25: robot.md's "after the first 0.5 s")
 SETTLE_TIME_CONSTANTS = 12.5
+
+
+def default_tolerances(method: str, rtol: float | None = None, atol: float | None = None
+                       ) -> tuple[float, float]:
+    """``(rtol, atol)``: the given ones, or the method's defaults."""
+    compiled = method in COMPILED_METHODS
+    return (rtol if rtol is not None else (COMPILED_RTOL if compiled else DEFAULT_RTOL),
+            atol if atol is not None else (COMPILED_ATOL if compiled else DEFAULT_ATOL))
 
 
 def check_settings(method: str, rtol: float, atol: float, dt: float, duration: float, *,
@@ -100,11 +125,16 @@ def build_closed_loop_for(
     return cl
 
 
-def start_residual(feedback: CouplingFeedback, x0: np.ndarray) -> tuple[bool, float]:
+def start_residual(feedback: CouplingFeedback, x0: np.ndarray,
+                   cl: ClosedLoop | None = None) -> tuple[bool, float]:
     """Whether every restriction vanishes at ``x0`` (to CONSISTENT_TOL), and max |c(x0)|."""
     cda = feedback.cda
     s = feedback.system
-    f = ca.Function("cons", [s.x, s.p], [cda.phi, s.c])
+
+    def build() -> ca.Function:
+        return ca.Function("cons", [s.x, s.p], [cda.phi, s.c])
+
+    f = build() if cl is None else cl.memo("consistency", build)
     phi, c = (np.abs(np.array(v)).ravel() for v in f(x0, s.p_value))
     return bool(phi.max(initial=0.0) < CONSISTENT_TOL), float(c.max(initial=0.0))
 
@@ -114,24 +144,23 @@ def settle_time(feedback: CouplingFeedback) -> float:
     return SETTLE_TIME_CONSTANTS / slowest
 
 
-def sample_outputs(cl: ClosedLoop, t: np.ndarray, x: np.ndarray,
-                   drive: Callable[[float], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """The ``outputs`` vector and the drive at every sample (inputs right-continuous there)."""
-    out = np.zeros((t.size, sum(cl.layout.values())))
-    drives = np.zeros((t.size, cl.drive_size))
-    for k in range(t.size):
-        drives[k] = drive(t[k])
-        out[k] = cl.outputs(x[k], drives[k])
-    return out, drives
-
-
-def reference_columns(cl: ClosedLoop, drives: np.ndarray) -> np.ndarray | None:
-    """``y_ref`` of every tracked output at every sample (from the sampled reference vector)."""
-    law = cl.tracking
-    if law is None:
-        return None
-    starts = np.cumsum([0, *(rho + 1 for rho in law.relative_degrees)])[:-1]
-    return drives[:, starts]
+def run_integration(cl: ClosedLoop, segs: list[seg_mod.Segment], x0: np.ndarray,
+                    drive: Any, *, method: str, rtol: float, atol: float, max_rhs: int,
+                    progress: Progress, subject: str = "mechanism"
+                    ) -> tuple[Integration, CompiledDrive | None]:
+    """Integrate the segments with ``method``: CVODES on the compiled drive where there is
+    one (a drive of Python functions runs on solve_ivp instead, and the note says so)."""
+    compiled = drive.compiled() if method in COMPILED_METHODS else None
+    kw = {"rtol": rtol, "atol": atol, "max_rhs": max_rhs, "progress": progress,
+          "subject": subject}
+    if compiled is not None:
+        return integrate_compiled(cl, segs, x0, compiled, drive, method=method, **kw), compiled
+    if method in COMPILED_METHODS:
+        integ = integrate(cl, segs, x0, drive, method=FALLBACK_METHOD, **kw)
+        integ.notes.append(f"{method} needs the inputs as constants or CasADi expressions; "
+                           f"Python functions of t ran on solve_ivp {FALLBACK_METHOD}")
+        return integ, None
+    return integrate(cl, segs, x0, drive, method=method, **kw), None
 
 
 def _check_closed_loop(cl: ClosedLoop, mech: Any, controller: Tracking | None) -> None:
@@ -152,8 +181,8 @@ def simulate_mechanism(
     controller: Tracking | None = None,
     coupling_poles: Sequence[float] | None = None,
     method: str = DEFAULT_METHOD,
-    rtol: float = DEFAULT_RTOL,
-    atol: float = DEFAULT_ATOL,
+    rtol: float | None = None,
+    atol: float | None = None,
     dt: float = DEFAULT_DT,
     breakpoints: Sequence[float] = (),
     progress: bool = False,
@@ -178,7 +207,9 @@ def simulate_mechanism(
     coupling_poles : sequence of float
         Poles of every constraint residual (default ``-25, -25``).
     method, rtol, atol, dt
-        The :func:`scipy.integrate.solve_ivp` method, its tolerances, and the
+        The integrator (``CVODES``, the default, or ``CVODES-BDF``: SUNDIALS with the
+        compiled right-hand side; or a :func:`scipy.integrate.solve_ivp` method), its
+        tolerances (default: the method's, see :func:`default_tolerances`), and the
         output sample period.
     breakpoints : sequence of float
         Times where an input is not smooth: the run is integrated piecewise.
@@ -202,6 +233,8 @@ def simulate_mechanism(
         raise ScenarioError(f"duration={duration!r}: must be a number of seconds") from None
     if not (math.isfinite(duration) and duration > 0):
         raise ScenarioError(f"duration={duration!r}: must be a positive number of seconds")
+    if method in METHODS:
+        rtol, atol = default_tolerances(method, rtol, atol)
     check_settings(method, rtol, atol, dt, duration, cli=False)
     if seg_mod.n_samples(duration, dt) > MAX_SAMPLES:
         raise ScenarioError(f"duration {duration:g} s at dt={dt:g} gives more than "
@@ -215,11 +248,15 @@ def simulate_mechanism(
     x0 = mech.state(q, u)
     drive_in = input_drive(mech, inputs) if controller is None else None
     t_b = time.perf_counter()
+    reused = False
     if closed_loop is None:
-        poles = DEFAULT_COUPLING_POLES if coupling_poles is None else tuple(coupling_poles)
-        cl = build_closed_loop_for(mech, x0, controller=controller, coupling_poles=poles,
-                                   jacobian=method in ("Radau", "BDF", "LSODA"))
-        build_time = mech.build_time_s + (time.perf_counter() - t_b)
+        poles = DEFAULT_COUPLING_POLES if coupling_poles is None else tuple(
+            float(v) for v in coupling_poles)
+        jac = method in IMPLICIT_METHODS
+        key = ("mechanism", id(mech), x0.tobytes(), id(controller), poles, jac)
+        cl, reused = cached_closed_loop(key, lambda: build_closed_loop_for(
+            mech, x0, controller=controller, coupling_poles=poles, jacobian=jac))
+        build_time = (0.0 if reused else mech.build_time_s) + (time.perf_counter() - t_b)
     else:
         _check_closed_loop(closed_loop, mech, controller)
         cl, build_time = closed_loop, 0.0
@@ -228,10 +265,11 @@ def simulate_mechanism(
     segs = seg_mod.segments(duration, dt, breaks)
     prog = Progress(progress, duration)
     max_rhs = MAX_RHS_EVALUATIONS if max_rhs_evaluations is None else int(max_rhs_evaluations)
-    integ = integrate(cl, segs, x0, drive, method=method, rtol=rtol, atol=atol,
-                      max_rhs=max_rhs, progress=prog)
+    integ, compiled = run_integration(cl, segs, x0, drive, method=method, rtol=rtol,
+                                      atol=atol, max_rhs=max_rhs, progress=prog)
     prog.close()
-    traj = _trajectory(mech, cl, integ, x0, drive, build_time, {
+    traj = _trajectory(mech, cl, integ, x0, drive, compiled, build_time, {
+        "closed_loop": "reused" if reused or closed_loop is not None else "built",
         "method": method, "rtol": rtol, "atol": atol, "dt": dt, "duration": duration,
         "breakpoints": [0.0] + [s.tb for s in segs], "health_min": HEALTH_MIN,
     }, driven=controller is not None or _driven(drive_in))
@@ -249,17 +287,19 @@ def _driven(drive: Any) -> bool:
 
 
 def _trajectory(mech: Any, cl: ClosedLoop, integ: Integration, x0: np.ndarray,
-                drive: Callable[[float], np.ndarray], build_time: float,
-                settings: dict[str, Any], *, driven: bool) -> Trajectory:
+                drive: Callable[[float], np.ndarray], compiled: CompiledDrive | None,
+                build_time: float, settings: dict[str, Any], *, driven: bool) -> Trajectory:
     n_state = x0.size
     tt, xx = integ.samples(n_state)
-    out, drives = sample_outputs(cl, tt, xx, drive)
-    pieces = cl.split_outputs(out)
-    refs = reference_columns(cl, drives)
+    seg_index = (np.concatenate(integ.segment_index) if integ.segment_index
+                 else np.zeros(0, int))
+    samples = Samples(cl, tt, xx, seg_index, integ.thetas, compiled, drive)
     fb = cl.feedback
     cda = fb.cda
-    consistent, c0 = start_residual(fb, x0)
+    consistent, c0 = start_residual(fb, x0, cl)
     settings = {**settings,
+                "integrator": integ.integrator,
+                "notes": [*settings.get("notes", ()), *integ.notes],
                 "coupling_poles": [list(pl) for pl in fb.poles],
                 "tracking_poles": ([list(pl) for pl in cl.controller.poles]
                                    if cl.controller else None),
@@ -274,14 +314,13 @@ def _trajectory(mech: Any, cl: ClosedLoop, integ: Integration, x0: np.ndarray,
         "n_rhs_evaluations": int(integ.nfev),
         "n_jacobian_evaluations": int(integ.njev),
         "n_lu_decompositions": int(integ.nlu),
+        "n_health_evaluations": int(integ.n_health),
         "us_per_rhs_evaluation": 1e6 * integ.wall / max(integ.nfev, 1),
     }
     return Trajectory(
-        mechanism=mech, t=tt, x=xx, inputs=pieces["u"], constraint_forces=pieces["F"],
-        residuals=pieces["c"], health=pieces["health"][:, 0],
-        outputs=pieces.get("y"), references=refs,
+        mechanism=mech, t=tt, x=xx, samples=samples,
         output_names=cl.tracking.names if cl.tracking is not None else (),
-        declared={k: pieces[k] for k in cl.declared}, settings=settings, stats=stats,
+        settings=settings, stats=stats,
         consistent_start=consistent, initial_residual=c0, settle_time_s=settle_time(fb),
         driven=driven, error=str(integ.failure) if integ.failure else None,
     )

@@ -3,7 +3,9 @@
 The compiled functions take ``(x, drive)``; ``drive`` is the input vector
 (simulation of the mechanism under given inputs) or the reference vector
 ``w(t)`` of the tracking law (control on N).  A drive is evaluated in Python
-once per right-hand side call; constants cost nothing.
+once per right-hand side call of solve_ivp; constants cost nothing.  Where it
+can, a drive gives itself as CasADi expressions of ``t`` (:meth:`compiled`), for
+the compiled integrator (:mod:`~closedchain.simulation.compiled`).
 """
 
 from __future__ import annotations
@@ -15,8 +17,10 @@ from typing import Any
 import numpy as np
 
 from closedchain.errors import ModelError
-from closedchain.feedback.tracking import TrackingLaw
+from closedchain.feedback.tracking import SetPoint, TrackingLaw
+from closedchain.simulation.compiled import CompiledDrive, constant_drive, path_drive
 from closedchain.simulation.integrate import InputFunctionError
+from closedchain.simulation.reference import Reference
 
 
 class ConstantDrive:
@@ -31,6 +35,9 @@ class ConstantDrive:
     @property
     def size(self) -> int:
         return self.value.size
+
+    def compiled(self) -> CompiledDrive:
+        return constant_drive(self.value)
 
 
 class InputDrive:
@@ -65,6 +72,10 @@ class InputDrive:
     def size(self) -> int:
         return self.buf.size
 
+    def compiled(self) -> None:
+        """Python functions of t: compiled code cannot call them (solve_ivp runs)."""
+        return None
+
 
 class ReferenceDrive:
     """The reference vector ``w(t)`` of a tracking law."""
@@ -83,6 +94,16 @@ class ReferenceDrive:
     @property
     def size(self) -> int:
         return self.buf.size
+
+    def compiled(self) -> CompiledDrive | None:
+        """The reference as CasADi expressions of t: a set point or a path; else None."""
+        law = self.law
+        ref = law.reference
+        if isinstance(ref, SetPoint):
+            return constant_drive(law.reference_vector(0.0))
+        if isinstance(ref, Reference) and law.order <= 2:
+            return path_drive(ref, law._layout, law.n_reference)
+        return None
 
 
 def input_drive(mech: Any, inputs: Any) -> ConstantDrive | InputDrive:

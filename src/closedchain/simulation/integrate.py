@@ -77,6 +77,14 @@ class Integration:
     nlu: int = 0
     wall: float = 0.0
     failure: SimulationError | None = None
+    #: which integrator ran (for the summary), and what it had to hand over
+    integrator: str = ""
+    notes: list[str] = field(default_factory=list)
+    #: each sample's segment (one array per integrated segment), and the compiled drive
+    #: parameters of the segments that CVODES integrated (by segment index)
+    segment_index: list[np.ndarray] = field(default_factory=list)
+    thetas: dict[int, np.ndarray] = field(default_factory=dict)
+    n_health: int = 0
 
     def samples(self, n_state: int) -> tuple[np.ndarray, np.ndarray]:
         tt = np.concatenate(self.t) if self.t else np.zeros(0)
@@ -157,10 +165,15 @@ def integrate(
     max_rhs: int,
     progress: Progress,
     subject: str = "mechanism",
+    spent: int = 0,
 ) -> Integration:
-    """Integrate every segment in turn; stop (keeping the samples so far) on a failure."""
-    res = Integration()
+    """Integrate every segment in turn; stop (keeping the samples so far) on a failure.
+
+    ``spent`` evaluations count against ``max_rhs`` already (used before, elsewhere).
+    """
+    res = Integration(integrator=f"{method} (scipy.integrate.solve_ivp)")
     count = _Counter(max_rhs, progress)
+    count.n = spent
     x = np.array(x0, float)
     for seg in segs:
         rhs, event, jac = _segment_functions(cl, seg, drive_at, count)
@@ -180,6 +193,7 @@ def integrate(
             if kept is not None:
                 res.t.append(kept.t)
                 res.x.append(kept.y.T)
+                res.segment_index.append(np.full(kept.t.size, seg.index))
                 res.nfev += kept.nfev
             t_kept = float(kept.t[-1]) if kept is not None and kept.t.size else seg.ta
             if isinstance(exc, _NonFinite):
@@ -197,6 +211,7 @@ def integrate(
         keep = min(sol.t.size, seg.t_keep.size)
         res.t.append(sol.t[:keep])
         res.x.append(sol.y[:, :keep].T)
+        res.segment_index.append(np.full(keep, seg.index))
         failure = _stop_reason(cl, sol, seg, count, drive_at, method, subject)
         if failure is not None:
             res.failure = failure

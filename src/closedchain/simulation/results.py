@@ -41,40 +41,72 @@ class SimulationResult:
     t: np.ndarray
     q: np.ndarray
     dq: np.ndarray
-    tau: np.ndarray
-    F: np.ndarray
-    c: np.ndarray
-    tips: np.ndarray
-    energy: np.ndarray
-    health: np.ndarray
-    reference: np.ndarray | None
-    y3: np.ndarray | None
     settings: dict[str, Any]
     stats: dict[str, Any]
     consistent_start: bool
     torque_free: bool
     meta: dict[str, Any] = field(default_factory=dict)
     error: str | None = None
+    n_extra: int = 0
 
     trajectory: Any = field(default=None, repr=False)
 
     @classmethod
     def from_trajectory(cls, traj: Any, *, params: Any, scenario: Any, n_extra: int,
                         torque_free: bool, meta: dict[str, Any]) -> SimulationResult:
-        """The robot's view of a run of its mechanism (robot.md's columns and keys)."""
-        n = params.n_arms
-        refs = traj.references
+        """The robot's view of a run of its mechanism (robot.md's columns and keys).
+
+        The arrays other than ``t, q, dq`` are the trajectory's, computed in bulk when
+        first read.
+        """
         return cls(
             params=params, scenario=scenario, t=traj.t, q=traj.q, dq=traj.u,
-            tau=traj.inputs, F=traj.constraint_forces, c=traj.residuals,
-            tips=traj.declared["tips"].reshape(-1, n, 2),
-            energy=traj.declared["kinetic_energy"][:, 0], health=traj.health,
-            reference=None if refs is None else refs[:, :2],
-            y3=None if (refs is None or not n_extra) else refs[:, 2],
             settings=traj.settings, stats=traj.stats,
             consistent_start=traj.consistent_start, torque_free=torque_free, meta=meta,
-            error=traj.error, trajectory=traj,
+            error=traj.error, n_extra=n_extra, trajectory=traj,
         )
+
+    # ------------------------------------------------------ bulk outputs (lazy)
+    @property
+    def tau(self) -> np.ndarray:
+        """Drive torques (N m)."""
+        return self.trajectory.inputs
+
+    @property
+    def F(self) -> np.ndarray:  # noqa: N802 - robot.md's name
+        """Joint forces F_1 ... F_(n-1) (N), the fictitious inputs x2."""
+        return self.trajectory.constraint_forces
+
+    @property
+    def c(self) -> np.ndarray:
+        """Constraint residuals (m)."""
+        return self.trajectory.residuals
+
+    @property
+    def tips(self) -> np.ndarray:
+        """Arm tips (N, n, 2) in m."""
+        return self.trajectory.declared["tips"].reshape(-1, self.params.n_arms, 2)
+
+    @property
+    def energy(self) -> np.ndarray:
+        """Kinetic energy (J)."""
+        return self.trajectory.declared["kinetic_energy"][:, 0]
+
+    @property
+    def health(self) -> np.ndarray:
+        return self.trajectory.health
+
+    @property
+    def reference(self) -> np.ndarray | None:
+        """Desired TCP position (N, 2), or None."""
+        refs = self.trajectory.references
+        return None if refs is None else refs[:, :2]
+
+    @property
+    def y3(self) -> np.ndarray | None:
+        """Commanded prestress output (N m), or None."""
+        refs = self.trajectory.references
+        return None if (refs is None or not self.n_extra) else refs[:, 2]
 
     # ---------------------------------------------------------------- views
     @property

@@ -35,6 +35,7 @@ from closedchain.params import RobotParameters, default_parameters, parameters_t
 from closedchain.simulation import core
 from closedchain.simulation import segments as seg_mod
 from closedchain.simulation.closed_loop import ClosedLoop, build_closed_loop_of
+from closedchain.simulation.compiled import CompiledDrive, path_drive
 from closedchain.simulation.core import (  # noqa: F401 - the robot's settings, re-exported
     CONSISTENT_TOL,
     DEFAULT_ATOL,
@@ -46,7 +47,8 @@ from closedchain.simulation.core import (  # noqa: F401 - the robot's settings, 
     METHODS,
 )
 from closedchain.simulation.drive import ConstantDrive
-from closedchain.simulation.integrate import HEALTH_MIN, Progress, integrate
+from closedchain.simulation.integrate import HEALTH_MIN, Progress
+from closedchain.simulation.loop_cache import cached_closed_loop
 from closedchain.simulation.reference import Path, QuinticTimeLaw, Reference
 from closedchain.simulation.results import SimulationResult
 from closedchain.simulation.scenario import Scenario, get_scenario, scenario_to_dict
@@ -280,6 +282,12 @@ class RobotReferenceDrive:
             w[6] = value
         return w
 
+    def compiled(self) -> CompiledDrive:
+        """The same ``w(t)`` as CasADi expressions of t (the compiled integrator's)."""
+        layout = [(np.array([k, 3 + k]), np.array([0, 1])) for k in range(3)]
+        return path_drive(self.reference, layout, self.buf.size, self.steps,
+                          6 if self.buf.size > 6 else None)
+
 
 def simulate(
     target: Mechanism | Scenario | str = "paper",
@@ -293,8 +301,8 @@ def simulate(
     coupling_poles: Sequence[float] | None = None,
     breakpoints: Sequence[float] = (),
     method: str = DEFAULT_METHOD,
-    rtol: float = DEFAULT_RTOL,
-    atol: float = DEFAULT_ATOL,
+    rtol: float | None = None,
+    atol: float | None = None,
     dt: float = DEFAULT_DT,
     prestress: bool = True,
     progress: bool = False,
@@ -317,7 +325,10 @@ def simulate(
     Parameters
     ----------
     method, rtol, atol : str, float, float
-        The :func:`scipy.integrate.solve_ivp` method and tolerances.
+        The integrator: ``CVODES`` (default; SUNDIALS' Adams method stepping the
+        compiled closed loop, no Python per step), ``CVODES-BDF``, or a
+        :func:`scipy.integrate.solve_ivp` method; its tolerances (default: the
+        method's, :func:`closedchain.simulation.core.default_tolerances`).
     dt : float
         Output sample period (s).
     prestress : bool
@@ -373,8 +384,8 @@ def _simulate_robot(
     params: RobotParameters | None,
     *,
     method: str,
-    rtol: float,
-    atol: float,
+    rtol: float | None,
+    atol: float | None,
     dt: float,
     prestress: bool,
     progress: bool,
@@ -383,21 +394,24 @@ def _simulate_robot(
 ) -> SimulationResult:
     params = params or default_parameters()
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
+    if method in METHODS:
+        rtol, atol = core.default_tolerances(method, rtol, atol)
     core.check_settings(method, rtol, atol, dt, sc.duration)
     n = params.n_arms
     ctrl = sc.controller
     src = sc.source or f"built-in scenario '{sc.name}'"
     prep = _prepare_run(params, sc, dt, prestress)
+    reused = closed_loop is not None
     if closed_loop is None:
         outs = robot_outputs(params, ctrl.extra_outputs, where=src) if ctrl else None
         t_b = time.perf_counter()
-        closed_loop = build_closed_loop(
-            params,
-            controller_outputs=outs,
-            coupling_poles=(ctrl.coupling_poles if ctrl else None),
-            tracking_poles=(ctrl.tracking_poles if ctrl else None),
-            jacobian=method in ("Radau", "BDF", "LSODA"),
-        )
+        c_poles = tuple(ctrl.coupling_poles) if ctrl and ctrl.coupling_poles else None
+        t_poles = tuple(ctrl.tracking_poles) if ctrl and ctrl.tracking_poles else None
+        jac = method in core.IMPLICIT_METHODS
+        key = ("robot", params, repr(outs), c_poles, t_poles, jac)
+        closed_loop, reused = cached_closed_loop(key, lambda: build_closed_loop(
+            params, controller_outputs=outs, coupling_poles=c_poles, tracking_poles=t_poles,
+            jacobian=jac))
         build_time = time.perf_counter() - t_b
     else:
         build_time = 0.0
@@ -413,16 +427,18 @@ def _simulate_robot(
     segs = seg_mod.segments(sc.duration, dt, breaks)
     prog = Progress(progress, sc.duration)
     max_rhs = MAX_RHS_EVALUATIONS if max_rhs_evaluations is None else int(max_rhs_evaluations)
-    integ = integrate(cl, segs, prep.x0, drive, method=method, rtol=rtol, atol=atol,
-                      max_rhs=max_rhs, progress=prog, subject="robot")
+    integ, compiled = core.run_integration(cl, segs, prep.x0, drive, method=method,
+                                           rtol=rtol, atol=atol, max_rhs=max_rhs,
+                                           progress=prog, subject="robot")
     prog.close()
     settings = {
         "method": method, "rtol": rtol, "atol": atol, "dt": dt,
+        "closed_loop": "reused" if reused else "built",
         "prestress": prestress, "health_min": HEALTH_MIN,
         "breakpoints": [0.0] + [s.tb for s in segs],
         "notes": prep.notes,
     }
-    traj = core._trajectory(cl.mechanism, cl, integ, prep.x0, drive, build_time,
+    traj = core._trajectory(cl.mechanism, cl, integ, prep.x0, drive, compiled, build_time,
                             settings, driven=cl.tracking is not None or bool(np.any(u_const)))
     result = SimulationResult.from_trajectory(
         traj, params=params, scenario=sc, n_extra=n_extra,

@@ -33,19 +33,16 @@ class Trajectory:
     outputs, references : (n, n_outputs) or None, tracked outputs and references
     declared : dict of name -> (n, k) the mechanism's declared outputs
     health : (n,) the singularity measure of the coupling (and decoupling) matrix
+
+    Everything but ``t`` and ``x`` is computed from the states in bulk the first
+    time it is read (:class:`~closedchain.simulation.samples.Samples`).
     """
 
     mechanism: Any
     t: np.ndarray
     x: np.ndarray
-    inputs: np.ndarray
-    constraint_forces: np.ndarray
-    residuals: np.ndarray
-    health: np.ndarray
-    outputs: np.ndarray | None
-    references: np.ndarray | None
+    samples: Any = field(repr=False)
     output_names: tuple[str, ...]
-    declared: dict[str, np.ndarray]
     settings: dict[str, Any]
     stats: dict[str, Any]
     consistent_start: bool
@@ -54,6 +51,35 @@ class Trajectory:
     driven: bool
     error: str | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+
+    # ------------------------------------------------------------- bulk outputs
+    @property
+    def inputs(self) -> np.ndarray:
+        return self.samples.driven["u"]
+
+    @property
+    def constraint_forces(self) -> np.ndarray:
+        return self.samples.driven["F"]
+
+    @property
+    def health(self) -> np.ndarray:
+        return self.samples.driven["health"][:, 0]
+
+    @property
+    def outputs(self) -> np.ndarray | None:
+        return self.samples.driven.get("y")
+
+    @property
+    def residuals(self) -> np.ndarray:
+        return self.samples.state["c"]
+
+    @property
+    def references(self) -> np.ndarray | None:
+        return self.samples.references
+
+    @property
+    def declared(self) -> dict[str, np.ndarray]:
+        return self.samples.declared
 
     # ------------------------------------------------------------------ views
     @property

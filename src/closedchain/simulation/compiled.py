@@ -1,0 +1,345 @@
+"""The compiled integration path: SUNDIALS CVODES through CasADi, no Python per step.
+
+CVODES (the variable-order Adams-Moulton method by default, BDF with Newton
+iterations on request) steps the closed loop of paper eq. (25) and calls its
+right-hand side ``cc_rhs(x, w, p, alpha[, kappa])`` as compiled C
+(:func:`casadi.external` on the closed loop's library).  What drives it comes
+in as CasADi expressions of ``t`` too, so that nothing calls Python per
+evaluation:
+
+* constant inputs: ``w = theta``;
+* the reference of a tracking law -- a path of lines and arcs traversed with
+  the quintic time law, and the prestress steps (robot.md S3) -- as
+  ``w(t, theta)`` with ``theta`` the segment's path piece, time-law branch and
+  prestress value: within a segment (between breakpoints) it is one smooth
+  expression, extended smoothly past the segment's end, so a step of CVODES
+  that overshoots the end does not see the next piece.
+
+The singularity watch is a quadrature ``q' = max(0, HEALTH_MIN - health)``
+evaluated by CVODES once per step, in compiled code: ``q`` stays exactly 0
+while the coupling and decoupling matrices are healthy.  Where it does not,
+or where CVODES fails (a non-finite right-hand side, too much work), the
+segment is integrated again by :func:`~closedchain.simulation.integrate.integrate`
+(``solve_ivp`` with its terminal health event), which stops at the exact time
+with the condition numbers and keeps the samples so far.
+"""
+
+from __future__ import annotations
+
+import time
+from bisect import bisect_right
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from closedchain.errors import SimulationError
+from closedchain.simulation import integrate as integrate_mod
+from closedchain.simulation.closed_loop import ClosedLoop
+from closedchain.simulation.integrate import (
+    Integration,
+    Progress,
+    integrate,
+    singularity_message,
+)
+from closedchain.simulation.segments import Segment
+
+#: the compiled methods: CVODES' Adams-Moulton (functional iteration) and BDF (Newton)
+COMPILED_METHODS = ("CVODES", "CVODES-BDF")
+#: solve_ivp's method for the segments CVODES hands back (failures, near-singularity)
+FALLBACK_METHOD = "DOP853"
+#: most samples one CVODES call produces (longer segments are cut into chunks, which
+#: bounds the memory of one call and lets the progress bar move)
+CHUNK_SAMPLES = 20_000
+
+
+@dataclass(frozen=True)
+class CompiledDrive:
+    """``w(t)`` as a CasADi function ``fn(t, theta)`` with ``theta`` fixed per segment."""
+
+    fn: ca.Function
+    theta: Callable[[Segment], np.ndarray]
+    size: int
+    #: what ``fn`` is (equal keys: the same function, so integrators are reused)
+    key: tuple[Any, ...] = ()
+
+    def values(self, t: np.ndarray, thetas: np.ndarray) -> np.ndarray:
+        """``w`` at many times (one row each), ``thetas`` one column per time."""
+        if not t.size:
+            return np.zeros((0, self.size))
+        out = self.fn.map(t.size)(t[None, :], thetas)
+        return np.array(out).reshape(self.size, t.size).T
+
+
+def constant_drive(value: np.ndarray) -> CompiledDrive:
+    """Constant inputs (or a constant reference vector): ``w = theta``."""
+    value = np.asarray(value, float).ravel()
+    key = ("constant", value.size)
+
+    def build() -> ca.Function:
+        t = ca.SX.sym("t")
+        theta = ca.SX.sym("theta", value.size)
+        return ca.Function("cc_drive", [t, theta], [theta])
+
+    return CompiledDrive(_drive_function(key, build), lambda seg: value, value.size, key)
+
+
+_DRIVE_FUNCTIONS: dict[tuple[Any, ...], ca.Function] = {}
+
+
+def _drive_function(key: tuple[Any, ...], build: Callable[[], ca.Function]) -> ca.Function:
+    """One CasADi function per kind of drive and layout in this process."""
+    fn = _DRIVE_FUNCTIONS.get(key)
+    if fn is None:
+        if len(_DRIVE_FUNCTIONS) > 256:
+            _DRIVE_FUNCTIONS.clear()
+        fn = _DRIVE_FUNCTIONS[key] = build()
+    return fn
+
+
+#: theta of a path reference: piece (x0, y0, cos, sin, k, cx, cy, rs, h0, s_start,
+#: is_arc) and time law (length, a, b) with tau = a t + b
+N_PATH_THETA = 14
+
+
+def _path_expr(t: ca.SX, th: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """``(y, y', y'')`` of a path reference on one piece and one time-law branch.
+
+    Paper §4 / robot.md S3: ``y = p(s(t))``, ``y' = p'(s) s'``, ``y'' = p''(s) s'^2 +
+    p'(s) s''`` with ``s = L (10 tau^3 - 15 tau^4 + 6 tau^5)``, ``tau = a t + b``
+    (``a = 0`` on the rests before and after the motion).
+    """
+    x0, y0, c, sn, k, cx, cy, rs, h0, s0, is_arc, length, a, b = ca.vertsplit(th)
+    tau = a * t + b
+    w = 1 - tau
+    s = length * tau**3 * (10 + tau * (6 * tau - 15))
+    ds = length * a * 30 * tau**2 * w**2
+    dds = length * a**2 * 60 * tau * w * (1 - 2 * tau)
+    u = s - s0
+    h = h0 + k * u
+    ch, sh = ca.cos(h), ca.sin(h)
+    px = ca.if_else(is_arc, cx + rs * sh, x0 + u * c)
+    py = ca.if_else(is_arc, cy - rs * ch, y0 + u * sn)
+    tx = ca.if_else(is_arc, ch, c)
+    ty = ca.if_else(is_arc, sh, sn)
+    ax = ca.if_else(is_arc, -k * sh, 0)
+    ay = ca.if_else(is_arc, k * ch, 0)
+    ds2 = ds * ds
+    return (ca.vertcat(px, py), ca.vertcat(tx * ds, ty * ds),
+            ca.vertcat(ax * ds2 + tx * dds, ay * ds2 + ty * dds))
+
+
+def path_theta(reference: Any, seg: Segment) -> np.ndarray:
+    """The piece and time-law branch of ``reference`` that hold inside ``seg``."""
+    law, path = reference.law, reference.path
+    tm = seg.midpoint
+    tau = (tm - law.t0) / law.duration
+    if tau <= 0.0:
+        a, b = 0.0, 0.0
+    elif tau >= 1.0:
+        a, b = 0.0, 1.0
+    else:
+        a, b = 1.0 / law.duration, -law.t0 / law.duration
+    s_mid = min(max(law(tm)[0], 0.0), path.length)
+    i = min(max(bisect_right(path._starts, s_mid) - 1, 0), path._last)
+    x0, y0, c, sn, k, cx, cy, rs, h0 = path._data[i]
+    return np.array([x0, y0, c, sn, k, cx, cy, rs, h0, path._starts[i], float(k != 0.0),
+                     law.length, a, b])
+
+
+def path_drive(reference: Any, layout: Sequence[tuple[np.ndarray, np.ndarray]], size: int,
+               steps: Sequence[tuple[float, float]] = (), step_index: int | None = None
+               ) -> CompiledDrive:
+    """The reference vector of a path reference (and prestress steps), compiled.
+
+    ``layout[k] = (positions, outputs)``: where in ``w`` the ``k``-th derivative of
+    which outputs goes (:attr:`TrackingLaw._layout`); ``steps`` set ``w[step_index]``
+    (right-continuous, the later step wins, as robot.md S3's prestress).
+    """
+    places = tuple(tuple((int(p), int(o)) for p, o in zip(pos, outs, strict=True))
+                   for pos, outs in layout)
+    key = ("path", places, size, step_index)
+
+    def build() -> ca.Function:
+        t = ca.SX.sym("t")
+        th = ca.SX.sym("theta", N_PATH_THETA + 1)
+        derivs = _path_expr(t, th[:N_PATH_THETA])
+        w = ca.SX.zeros(size)
+        for k, pairs in enumerate(places):
+            for pos, out in pairs:
+                w[pos] = derivs[k][out]
+        if step_index is not None:
+            w[step_index] = th[N_PATH_THETA]
+        return ca.Function("cc_drive", [t, th], [w])
+
+    fn = _drive_function(key, build)
+    steps = tuple(steps)
+
+    def theta(seg: Segment) -> np.ndarray:
+        value = 0.0
+        for ts, v in steps:
+            if seg.midpoint >= ts:
+                value = v
+        return np.r_[path_theta(reference, seg), value]
+
+    return CompiledDrive(fn, theta, size, key)
+
+
+# ---------------------------------------------------------------------- integration
+def _integrator(cl: ClosedLoop, drive: CompiledDrive, method: str, rtol: float, atol: float,
+                grid: np.ndarray, max_steps: int) -> ca.Function:
+    n = cl.feedback.system.state_dim
+    x = ca.MX.sym("x", n)
+    t = ca.MX.sym("t")
+    n_theta = drive.fn.size1_in(1)
+    par = ca.MX.sym("p", n_theta + 2)  # theta, the segment's start time, HEALTH_MIN
+    w = drive.fn(t + par[n_theta], par[:n_theta])
+    args = [x, w, *(ca.DM(np.asarray(cl.fixed[i], float)) for i in sorted(cl.fixed))]
+    ode = cl.function("cc_rhs")(*args)
+    quad = ca.fmax(0, par[n_theta + 1] - cl.function("cc_health")(*args))
+    opts: dict[str, Any] = {"abstol": atol, "reltol": rtol, "max_num_steps": max_steps,
+                            "disable_internal_warnings": True}
+    if method == "CVODES":
+        opts.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
+    else:
+        opts.update(linear_multistep_method="bdf", nonlinear_solver_iteration="newton")
+    dae = {"t": t, "x": x, "p": par, "ode": ode, "quad": quad}
+    return ca.integrator("cc_cvodes", "cvodes", dae, 0.0, grid, opts)
+
+
+def _chunks(seg: Segment) -> list[np.ndarray]:
+    """The output grid of a segment (its kept samples and its end), cut into chunks."""
+    grid = seg.t_eval
+    if grid.size <= CHUNK_SAMPLES:
+        return [grid]
+    cuts = list(range(0, grid.size, CHUNK_SAMPLES))
+    return [grid[max(i - 1, 0) if i else 0: i + CHUNK_SAMPLES] for i in cuts]
+
+
+@dataclass
+class _Stop:
+    """Why CVODES handed a segment back, and from where."""
+
+    reason: str
+    t: float
+
+
+def integrate_compiled(
+    cl: ClosedLoop,
+    segs: list[Segment],
+    x0: np.ndarray,
+    drive: CompiledDrive,
+    drive_at: Callable[[float], np.ndarray],
+    *,
+    method: str,
+    rtol: float,
+    atol: float,
+    max_rhs: int,
+    progress: Progress,
+    subject: str = "mechanism",
+) -> Integration:
+    """Integrate every segment with CVODES; hand a segment back to solve_ivp where it must.
+
+    ``drive_at`` is the same drive in Python (for the segments handed back and the
+    messages).  The result's ``segment_of`` gives each sample's segment (its ``theta``).
+    """
+    res = Integration(integrator=f"{method} (SUNDIALS, compiled right-hand side)")
+    x = np.array(x0, float)
+    max_steps = int(min(max(max_rhs, 1000), 10**9))  # per output interval (CVODES' count)
+    for k, seg in enumerate(segs):
+        health_min = integrate_mod.HEALTH_MIN
+        if cl.health(x, drive_at(seg.inside(seg.ta)))[0] < health_min:
+            res.failure = SimulationError(singularity_message(
+                cl, x, seg.ta, drive_at(seg.inside(seg.ta)), subject), t=seg.ta)
+            return res
+        theta = drive.theta(seg)
+        kept = seg.t_keep.size
+        spent = res.nfev
+        columns: list[np.ndarray] = []
+        stop: _Stop | None = None
+        x_seg = x
+        for grid in _chunks(seg):
+            t_a = float(grid[0]) if columns else seg.ta
+            rel = grid[grid > t_a] - t_a
+            if not rel.size:
+                continue
+            key = ("cvodes", method, rtol, atol, max_steps, drive.key, rel.tobytes())
+            integ = cl.memo(key, lambda rel=rel: _integrator(
+                cl, drive, method, rtol, atol, rel, max_steps), limit=32)
+            tw = time.perf_counter()
+            try:
+                out = integ(x0=x_seg, p=np.r_[theta, t_a, health_min])
+            except RuntimeError as exc:
+                res.wall += time.perf_counter() - tw
+                stop = _Stop(_cvodes_message(exc), t_a)
+                break
+            res.wall += time.perf_counter() - tw
+            stats = integ.stats()
+            res.nfev += int(stats.get("nfevals", 0))
+            res.njev += int(stats.get("n_call_jacF", 0))
+            res.nlu += int(stats.get("nlinsetups", 0))
+            res.n_health += int(stats.get("n_call_quadF", 0))
+            xf = np.array(out["xf"]).reshape(x.size, -1)
+            qf = np.array(out["qf"]).ravel()
+            bad = np.flatnonzero(qf != 0.0)
+            if bad.size:  # the matrices came near-singular: solve_ivp finds where
+                stop = _Stop("near-singular", t_a)
+                break
+            if not columns and grid[0] <= seg.ta:
+                columns.append(x_seg[:, None])
+            columns.append(xf)
+            x_seg = xf[:, -1].copy()
+            if res.nfev > max_rhs:
+                stop = _Stop("cap", t_a)
+                break
+        progress.update(seg.tb)
+        if stop is not None:  # this segment and the rest: solve_ivp, from the segment start
+            return _hand_back(cl, segs[k:], x, drive_at, res, stop, spent, method=method,
+                              rtol=rtol, atol=atol, max_rhs=max_rhs, progress=progress,
+                              subject=subject)
+        xs = np.hstack(columns) if columns else np.zeros((x.size, 0))
+        res.t.append(seg.t_keep)
+        res.x.append(xs[:, :kept].T)
+        res.segment_index.append(np.full(kept, seg.index))
+        res.thetas[seg.index] = theta
+        x = xs[:, -1].copy()
+    return res
+
+
+def _cvodes_message(exc: RuntimeError) -> str:
+    text = str(exc)
+    for flag in ("CV_TOO_MUCH_WORK", "CV_ERR_FAILURE", "CV_CONV_FAILURE", "CV_RHSFUNC_FAIL",
+                 "CV_TOO_MUCH_ACC", "CV_REPTD_RHSFUNC_ERR", "CV_UNREC_RHSFUNC_ERR"):
+        if flag in text:
+            return flag
+    return text.strip().splitlines()[-1][:200] if text.strip() else "CVODES failed"
+
+
+def _hand_back(cl: ClosedLoop, segs: list[Segment], x: np.ndarray,
+               drive_at: Callable[[float], np.ndarray], res: Integration, stop: _Stop,
+               spent: int, *,
+               method: str, rtol: float, atol: float, max_rhs: int, progress: Progress,
+               subject: str) -> Integration:
+    """Integrate ``segs`` from ``x`` with solve_ivp (its events, caps and messages).
+
+    The evaluations CVODES ``spent`` before these segments count against ``max_rhs``.
+    """
+    why = {"near-singular": "the health watch fell below its threshold",
+           "cap": "the evaluation cap was reached"}.get(stop.reason, stop.reason)
+    res.notes.append(f"{method} handed the segment from t = {segs[0].ta:.6g} s to "
+                     f"solve_ivp {FALLBACK_METHOD} ({why})")
+    rest = integrate(cl, segs, x, drive_at, method=FALLBACK_METHOD, rtol=rtol, atol=atol,
+                     max_rhs=max_rhs, progress=progress, subject=subject, spent=spent)
+    res.t += rest.t
+    res.x += rest.x
+    res.segment_index += rest.segment_index
+    res.nfev += rest.nfev
+    res.njev += rest.njev
+    res.nlu += rest.nlu
+    res.wall += rest.wall
+    res.failure = rest.failure
+    res.integrator += f"; from t = {segs[0].ta:.6g} s solve_ivp {FALLBACK_METHOD}"
+    return res
+

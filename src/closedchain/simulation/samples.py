@@ -1,0 +1,106 @@
+"""The outputs at the samples, computed in bulk on first use.
+
+After the integration only the states are known.  The drive at every sample
+(inputs, or the reference vector ``w``), the constraint forces ``x2 = r11 +
+f1 u`` (paper eq. 25), the tracked outputs, the health, the residuals ``c``
+and the declared outputs come from the closed loop's compiled functions
+evaluated over all samples in one compiled loop (``<name>_bulk``), each group the
+first time it is asked for: a run whose user reads only the states (or only
+the TCP, a declared output) pays for nothing else.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from closedchain.simulation.closed_loop import ClosedLoop
+
+#: samples per mapped call (bounds the temporary memory of one call)
+BULK_CHUNK = 200_000
+
+
+class Samples:
+    """Lazily evaluated outputs of one run at its samples ``t`` (states ``x``)."""
+
+    def __init__(self, cl: ClosedLoop, t: np.ndarray, x: np.ndarray, segment: np.ndarray,
+                 thetas: dict[int, np.ndarray], compiled_drive: Any,
+                 drive_at: Callable[[float], np.ndarray]) -> None:
+        self.cl = cl
+        self.t = t
+        self.x = x
+        self.segment = segment
+        self.thetas = thetas
+        self.compiled_drive = compiled_drive
+        self.drive_at = drive_at
+
+    @cached_property
+    def drives(self) -> np.ndarray:
+        """The drive (inputs or reference vector) at every sample, right-continuous."""
+        n, size = self.t.size, self.cl.drive_size
+        out = np.empty((n, size))
+        done = np.zeros(n, bool)
+        if self.compiled_drive is not None and self.thetas:
+            done = np.isin(self.segment, list(self.thetas))
+            idx = np.flatnonzero(done)
+            if idx.size:
+                table = {k: v for k, v in self.thetas.items()}
+                thetas = np.stack([table[int(k)] for k in self.segment[idx]], axis=1)
+                out[idx] = self.compiled_drive.values(self.t[idx], thetas)
+        for k in np.flatnonzero(~done):
+            out[k] = self.drive_at(float(self.t[k]))
+        return out
+
+    def _mapped(self, name: str, args: list[np.ndarray | None]) -> np.ndarray:
+        """``name`` at every sample in compiled calls (``None``: the closed loop's bound
+        values: parameters, gains)."""
+        fun = self.cl.compiled[name]
+        fixed = dict(self.cl.fixed) if name != "cc_state_out" else {
+            1: self.cl.feedback.system.p_value}
+        n = self.t.size
+        parts = []
+        for a in range(0, n, BULK_CHUNK):
+            b = min(a + BULK_CHUNK, n)
+            parts.append(fun.many([None if v is None else v[a:b] for v in args], fixed))
+        return parts[0] if len(parts) == 1 else np.vstack(parts)
+
+    def _split(self, values: np.ndarray, layout: dict[str, int]) -> dict[str, np.ndarray]:
+        pieces, pos = {}, 0
+        for key, size in layout.items():
+            pieces[key] = values[:, pos: pos + size]
+            pos += size
+        return pieces
+
+    @cached_property
+    def state(self) -> dict[str, np.ndarray]:
+        """``c`` and the declared outputs (functions of the state alone)."""
+        cl = self.cl
+        if not self.t.size:
+            return {k: np.zeros((0, v)) for k, v in cl.state_layout.items()}
+        return self._split(self._mapped("cc_state_out", [self.x, None]), dict(cl.state_layout))
+
+    @cached_property
+    def driven(self) -> dict[str, np.ndarray]:
+        """Inputs, constraint forces, tracked outputs and health (they need the drive)."""
+        cl = self.cl
+        if not self.t.size:
+            return {k: np.zeros((0, v)) for k, v in cl.drive_layout.items()}
+        fixed = [None] * len(cl.fixed)
+        values = self._mapped("cc_drive_out", [self.x, self.drives, *fixed])
+        return self._split(values, dict(cl.drive_layout))
+
+    @cached_property
+    def references(self) -> np.ndarray | None:
+        """``y_ref`` of every tracked output at every sample (from the reference vector)."""
+        law = self.cl.tracking
+        if law is None:
+            return None
+        starts = np.cumsum([0, *(rho + 1 for rho in law.relative_degrees)])[:-1]
+        return self.drives[:, starts]
+
+    @property
+    def declared(self) -> dict[str, np.ndarray]:
+        return {k: self.state[k] for k in self.cl.declared}
