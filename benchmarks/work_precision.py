@@ -89,18 +89,24 @@ class Row:
 
 
 def best_time(call: Callable[[], Any], repeats: int) -> tuple[Any, float, int]:
-    """One warm-up call (its result is returned), then the best of ``repeats`` timed calls."""
-    t0 = time.perf_counter()
+    """One warm-up call (its result is returned), then the best of ``repeats`` timed calls.
+
+    Where the first timed call takes more than :data:`SLOW_CALL_S`, the repeats are cut
+    to what fits :data:`SLOW_BUDGET_S` (at least 2).  The warm-up is not used for this:
+    it may carry a one-off build.
+    """
     out = call()
-    warm = time.perf_counter() - t0
-    if warm > SLOW_CALL_S:
-        repeats = max(2, min(repeats, int(SLOW_BUDGET_S / warm)))
     best = math.inf
-    for _ in range(repeats):
+    done = 0
+    while done < repeats:
         t0 = time.perf_counter()
         call()
-        best = min(best, time.perf_counter() - t0)
-    return out, best, repeats
+        dt = time.perf_counter() - t0
+        best = min(best, dt)
+        done += 1
+        if done == 1 and dt > SLOW_CALL_S:
+            repeats = max(2, min(repeats, int(SLOW_BUDGET_S / dt)))
+    return out, best, done
 
 
 def measure(rows: list[Row], scenario: str, side: str, method: str, setting: str, key: float,
@@ -157,20 +163,21 @@ def main(argv: list[str] | None = None) -> int:
           f"{'quick' if args.quick else 'full'} sweep, best of {args.repeats}")
 
     # ------------------------------------------------------------------ peers
+    builds: list[str] = []
     t0 = time.perf_counter()
     kane = kane_peer.build(params)
-    print(f"Kane peer built in {time.perf_counter() - t0:.2f} s")
+    builds.append(f"Kane peer (KanesMethod + lambdify) {time.perf_counter() - t0:.2f} s")
     ida = None
     if ida_peer.AVAILABLE:
         t0 = time.perf_counter()
         ida = ida_peer.build(params)
-        print(f"IDA peer built in {time.perf_counter() - t0:.2f} s")
+        builds.append(f"IDA peer (Lagrange + lambdify) {time.perf_counter() - t0:.2f} s")
     else:
         notes.append("IDA peer skipped: scikit-sundae is not installed")
     mj = None
     if mujoco_peer.AVAILABLE:
         mj = mujoco_peer.build(params)
-        print(f"MuJoCo peer built in {mj.build_time_s * 1e3:.1f} ms")
+        builds.append(f"MuJoCo peer (MJCF compile) {mj.build_time_s * 1e3:.1f} ms")
     else:
         notes.append("MuJoCo peer skipped: mujoco is not installed")
     baseline_mod = None
@@ -181,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
             notes.append("S3 baseline skipped: it implements the 3-arm controller only")
     for n in notes:
         print("note:", n)
+    print("builds (not timed):", "; ".join(builds))
 
     rows: list[Row] = []
     checks: list[str] = []
@@ -191,8 +199,11 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         r_ref = cc.simulate(name, params, method="DOP853", rtol=REF_RTOL, atol=REF_ATOL)
         t_ref, tcp_ref = np.asarray(r_ref.t), np.asarray(r_ref.tcp)
-        print(f"reference: closedchain DOP853 rtol {REF_RTOL:g} atol {REF_ATOL:g}, "
-              f"{t_ref.size} samples ({time.perf_counter() - t0:.2f} s incl. build)")
+        msg = (f"{sc} reference: closedchain DOP853 rtol {REF_RTOL:g} atol {REF_ATOL:g}, "
+               f"{t_ref.size} samples ({time.perf_counter() - t0:.2f} s, the first call in "
+               "the process includes its build)")
+        print(msg)
+        builds.append(msg)
         st = start(params, sc) if sc != "S3" else None
         if st is not None:
             if st.t.shape != t_ref.shape or np.max(np.abs(st.t - t_ref)) > 1e-12:
@@ -241,7 +252,8 @@ def main(argv: list[str] | None = None) -> int:
         elif baseline_mod is not None:
             t0 = time.perf_counter()
             bm = baseline_mod.build_baseline(params)
-            print(f"baseline built in {time.perf_counter() - t0:.2f} s")
+            builds.append(f"S3 baseline (sympy subs + lambdify) {time.perf_counter() - t0:.2f} s")
+            print(builds[-1])
             for rt in tols:
                 measure(rows, sc, "baseline", "DOP853", f"rtol {rt:.0e}", rt,
                         _baseline_call(baseline_mod, bm, params, rt), tcp_ref, rep)
@@ -251,7 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     summary = format_summary(rows, args.scenarios)
     print("\n" + table + "\n\n" + summary)
     print(f"\ntotal run time {total:.1f} s")
-    write_outputs(args, rows, table, summary, checks, notes, total, METHODS, cc.__version__)
+    write_outputs(args, rows, table, summary, checks + builds, notes, total, METHODS,
+                  cc.__version__)
     return 0
 
 
@@ -369,25 +382,31 @@ def write_outputs(args: argparse.Namespace, rows: list[Row], table: str, summary
     import matplotlib.pyplot as plt
 
     scs = args.scenarios
-    fig, axes = plt.subplots(1, len(scs), figsize=(5.2 * len(scs), 4.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(scs), figsize=(5.4 * len(scs), 4.8), squeeze=False)
+    keys = list(dict.fromkeys((r.side, r.method) for r in rows))
+    cmap = plt.get_cmap("tab20")
+    colour = {k: cmap(i % 20) for i, k in enumerate(keys)}
+    handles: dict[str, Any] = {}
     for ax, sc in zip(axes[0], scs, strict=True):
         series: dict[tuple[str, str], list[Row]] = {}
         for r in rows:
             if r.scenario == sc and math.isfinite(r.error) and math.isfinite(r.time_s):
                 series.setdefault((r.side, r.method), []).append(r)
         for (side, method), rs in series.items():
-            rs = sorted(rs, key=lambda r: r.time_s)
-            ax.loglog([r.time_s for r in rs], [max(r.error, 1e-16) for r in rs],
-                      marker=MARKERS.get(side, "x"), ms=4,
-                      ls="-" if side == "closedchain" else "--", lw=1,
-                      label=f"{side} {method}")
+            rs = sorted(rs, key=lambda r: -r.key)  # along the sweep: loose to tight
+            (line,) = ax.loglog([r.time_s for r in rs], [max(r.error, 1e-16) for r in rs],
+                                marker=MARKERS.get(side, "x"), ms=4, lw=1,
+                                ls="-" if side == "closedchain" else "--",
+                                color=colour[(side, method)])
+            handles.setdefault(f"{side} {method}", line)
         ax.axhline(TARGETS[sc], color="k", lw=0.8, ls=":")
         ax.set_title(f"{sc} ({SCENARIOS[sc]}), target {TARGETS[sc]:g} m")
-        ax.set_xlabel("wall time of the call [s]")
+        ax.set_xlabel("wall time of the whole call [s]")
         ax.set_ylabel("max TCP error [m]")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=6, ncol=2)
-    fig.tight_layout()
+    fig.legend(list(handles.values()), list(handles), loc="lower center", fontsize=7,
+               ncol=min(7, len(handles)), frameon=False)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     png = Path(args.out + ".png")
     fig.savefig(png, dpi=120)
     plt.close(fig)
@@ -419,7 +438,8 @@ def write_outputs(args: argparse.Namespace, rows: list[Row], table: str, summary
         f"Reference: closedchain DOP853 at rtol {REF_RTOL:g}, atol {REF_ATOL:g}. Error: max "
         "over the 1 ms samples of the Euclidean TCP distance to it. Time: best of "
         f"{args.repeats} repeats of the whole call after one warm-up (fewer, at least 2, "
-        f"where one call takes more than {SLOW_CALL_S:g} s: the `reps` column). closedchain "
+        f"where one call takes more than {SLOW_CALL_S:g} s: the `reps` column); the machine "
+        "may be shared, so times carry noise of up to a factor 2. closedchain "
         "and Kane/IDA/baseline: atol = rtol * 1e-2. MuJoCo: solref (3 dt, 1), solimp "
         "0.9999; dt above 1 ms is interpolated (cubic Hermite) to the 1 ms samples.",
         "",

@@ -16,6 +16,7 @@ import pytest
 
 from closedchain.cli import main
 from closedchain.params import default_parameters, save_parameters
+from closedchain.simulation import core
 
 CONTRACT_COLUMNS = (
     "t, q11, q12, q21, q22, q31, q32, dq11, dq12, dq21, dq22, dq31, dq32, "
@@ -48,7 +49,7 @@ def test_simulate_torque_writes_contract(tmp_path, capsys):
     # consistent start: residual at round-off over the whole run (1e-10 m, robot.md S1)
     assert summary["max_constraint_residual"] < 1e-10
     assert summary["solver"]["method"] == "CVODES"
-    assert summary["solver"]["rtol"] == 1e-11  # CVODES' default tolerances
+    assert summary["solver"]["rtol"] == core.COMPILED_RTOL  # CVODES' default tolerances
 
 
 def test_simulate_free_energy(tmp_path):

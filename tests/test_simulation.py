@@ -34,6 +34,7 @@ from closedchain.errors import (
 from closedchain.model import kinematics
 from closedchain.model.robot import build_robot
 from closedchain.params import default_parameters, parameters_to_dict
+from closedchain.simulation import core
 from closedchain.simulation.scenario import S1, S2, S3, scenario_from_dict
 from closedchain.simulation.simulate import (
     METHODS,
@@ -417,7 +418,8 @@ def check_contract(result, params, directory, *, reference: bool, torque_free: b
     assert summary["parameters"] == json.loads(json.dumps(parameters_to_dict(params)))
     assert summary["solver"]["method"] == "CVODES"
     assert "SUNDIALS" in summary["settings"]["integrator"]
-    assert summary["solver"]["rtol"] == 1e-11 and summary["solver"]["atol"] == 1e-13
+    assert (summary["solver"]["rtol"], summary["solver"]["atol"]) == (
+        core.COMPILED_RTOL, core.COMPILED_ATOL)  # CVODES' defaults
     assert summary["scenario"]["name"] == result.scenario.name
     assert isinstance(summary["version"], str) and summary["version"]
     assert isinstance(summary["n_rhs_evaluations"], int) and summary["n_rhs_evaluations"] > 0

@@ -46,7 +46,6 @@ the integration error and the platform ends at the helix's end point.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -167,26 +166,45 @@ def _time_law(t: float, duration: float) -> tuple[float, float, float]:
     return s, ds, dds
 
 
-def reference(rho: float = RHO, z0: float = Z0, rise: float = RISE,
-              duration: float = T_MOVE) -> Callable[[float], tuple[np.ndarray, ...]]:
+class HelixReference:
     """The helix ``p(t) = (rho cos a, rho sin a, z0 + rise a / 2 pi)``, ``a = 2 pi s(t)``.
 
     ``s`` is the quintic rest-to-rest law over ``[0, duration]`` (constant
-    afterwards); returns ``t -> (p, p', p'')`` in closed form.
+    afterwards); ``ref(t)`` returns ``(p, p', p'')`` in closed form, and
+    :meth:`symbolic` the same as CasADi expressions (for the compiled integrator).
     """
 
-    def ref(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        s, ds, dds = _time_law(float(t), duration)
+    def __init__(self, rho: float, z0: float, rise: float, duration: float) -> None:
+        self.rho, self.z0, self.rise, self.duration = rho, z0, rise, duration
+        self.breakpoints = (float(duration),)
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s, ds, dds = _time_law(float(t), self.duration)
+        return self._helix(s, ds, dds, math.cos, math.sin, np.array)
+
+    def symbolic(self, t: Any, at: float) -> tuple[Any, Any, Any]:
+        import casadi as ca
+
+        from closedchain.simulation.reference import quintic_symbolic
+
+        s, ds, dds = quintic_symbolic(t, at, 0.0, self.duration)
+        return self._helix(s, ds, dds, ca.cos, ca.sin, lambda v: ca.vertcat(*v))
+
+    def _helix(self, s: Any, ds: Any, dds: Any, cos: Any, sin: Any, vec: Any) -> Any:
+        rho = self.rho
         a, da, dda = 2.0 * math.pi * s, 2.0 * math.pi * ds, 2.0 * math.pi * dds
-        ca_, sa = math.cos(a), math.sin(a)
-        k = rise / (2.0 * math.pi)
-        y = np.array([rho * ca_, rho * sa, z0 + k * a])
-        dy = np.array([-rho * sa * da, rho * ca_ * da, k * da])
-        ddy = np.array([-rho * (ca_ * da**2 + sa * dda), rho * (-sa * da**2 + ca_ * dda),
-                        k * dda])
+        ca_, sa = cos(a), sin(a)
+        k = self.rise / (2.0 * math.pi)
+        y = vec([rho * ca_, rho * sa, self.z0 + k * a])
+        dy = vec([-rho * sa * da, rho * ca_ * da, k * da])
+        ddy = vec([-rho * (ca_ * da**2 + sa * dda), rho * (-sa * da**2 + ca_ * dda), k * dda])
         return y, dy, ddy
 
-    return ref
+
+def reference(rho: float = RHO, z0: float = Z0, rise: float = RISE,
+              duration: float = T_MOVE) -> HelixReference:
+    """The helix reference (:class:`HelixReference`) with the example's defaults."""
+    return HelixReference(rho, z0, rise, duration)
 
 
 def start(mech: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -209,7 +227,8 @@ def controller(mech: Any) -> Any:
                     names=["x", "y", "z"], breakpoints=[0.0, T_MOVE])
 
 
-def run(mech: Any = None, *, method: str = "DOP853", rtol: float = 1e-9, atol: float = 1e-11,
+def run(mech: Any = None, *, method: str = "CVODES", rtol: float | None = None,
+        atol: float | None = None,
         dt: float = 1e-3, duration: float = DURATION) -> Any:
     """The default run: from :func:`start`, the platform tracking the helix, 3 s."""
     from closedchain.simulation.core import simulate_mechanism

@@ -18,7 +18,6 @@ Grashof crank-rocker: 0.3 + 0.8 <= 0.7 + 0.6); ``rho`` = 2 kg/m, ``g`` = 9.81.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -88,10 +87,11 @@ def start(mech: Any) -> tuple[np.ndarray, np.ndarray]:
 
 def crank_torque(t: float) -> float:
     """The default run's drive torque T(t) (N m)."""
-    return TORQUE_AMPLITUDE * math.sin(2.0 * math.pi * TORQUE_FREQUENCY * t)
+    return TORQUE_AMPLITUDE * np.sin(2.0 * np.pi * TORQUE_FREQUENCY * t)  # numpy: traceable
 
 
-def run(mech: Any = None, *, method: str = "DOP853", rtol: float = 1e-9, atol: float = 1e-11,
+def run(mech: Any = None, *, method: str = "CVODES", rtol: float | None = None,
+        atol: float | None = None,
         dt: float = 1e-3, duration: float = DURATION) -> Any:
     """The default run: from :func:`start`, the sinusoidal crank torque, 3 s."""
     from closedchain.simulation.core import simulate_mechanism

@@ -105,10 +105,11 @@ def start(mech: Any) -> tuple[np.ndarray, np.ndarray]:
 
 def forward_force(t: float) -> float:
     """The default run's forward force F(t) (N)."""
-    return FORCE_AMPLITUDE * math.sin(2.0 * math.pi * FORCE_FREQUENCY * t)
+    return FORCE_AMPLITUDE * np.sin(2.0 * np.pi * FORCE_FREQUENCY * t)  # numpy: traceable
 
 
-def run(mech: Any = None, *, method: str = "DOP853", rtol: float = 1e-9, atol: float = 1e-11,
+def run(mech: Any = None, *, method: str = "CVODES", rtol: float | None = None,
+        atol: float | None = None,
         dt: float = 1e-3, duration: float = DURATION) -> Any:
     """The default run: from :func:`start`, the force :func:`forward_force`, a steady torque."""
     from closedchain.simulation.core import simulate_mechanism

@@ -303,6 +303,24 @@ class PoseReference:
         ddsig = 60.0 * tau * w * (1.0 - 2.0 * tau) / (big_t * big_t)
         return (self.phi0 + self.rotation * sig, self.rotation * dsig, self.rotation * ddsig)
 
+    def symbolic(self, t: Any, at: float) -> tuple[Any, Any, Any]:
+        """The same ``(y, y', y'')`` as CasADi expressions of ``t`` on the pieces that hold
+        at the time ``at`` (for the compiled integrator)."""
+        import casadi as ca
+
+        from closedchain.simulation.reference import quintic_symbolic
+
+        p, dp, ddp = self.xy.symbolic(t, at)
+        law = self.law
+        sig, dsig, ddsig = quintic_symbolic(t, at, law.t0, law.duration)
+        f = [self.phi0 + self.rotation * sig, self.rotation * dsig, self.rotation * ddsig]
+        parts = [ca.vertcat(p, f[0]), ca.vertcat(dp, f[1]), ca.vertcat(ddp, f[2])]
+        if self.extra is not None:
+            extra = self.extra.symbolic(t, at)  # AttributeError: no symbolic form
+            parts = [ca.vertcat(parts[0], extra), ca.vertcat(parts[1], 0.0 * extra),
+                     ca.vertcat(parts[2], 0.0 * extra)]
+        return tuple(parts)
+
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         p, dp, ddp = self.xy(t)
         f, df, ddf = self.phi(t)
@@ -329,7 +347,8 @@ def controller(mech: Any, reference: PoseReference | None = None) -> Any:
                     names=["x", "y", "phi"], breakpoints=ref.breakpoints)
 
 
-def run(mech: Any = None, *, method: str = "DOP853", rtol: float = 1e-9, atol: float = 1e-11,
+def run(mech: Any = None, *, method: str = "CVODES", rtol: float | None = None,
+        atol: float | None = None,
         dt: float = 1e-2, duration: float = DURATION) -> Any:
     """The default run: from :func:`start`, the platform pose tracked along the path."""
     from closedchain.simulation.core import simulate_mechanism

@@ -86,7 +86,9 @@ def prestress_output(mech: Any) -> Any:
 
 def prestress_reference(prestress: float = PRESTRESS, t_step: float = T_STEP) -> Any:
     """``t -> 0`` before ``t_step``, ``prestress`` from then on (N m)."""
-    return lambda t: 0.0 if t < t_step else prestress
+    from closedchain.simulation.reference import Step
+
+    return Step(t_step, prestress)
 
 
 def controller(mech: Any, *, prestress: float = PRESTRESS, t_step: float = T_STEP) -> Any:
@@ -100,7 +102,8 @@ def controller(mech: Any, *, prestress: float = PRESTRESS, t_step: float = T_STE
                     breakpoints=ref.breakpoints)
 
 
-def run(mech: Any = None, *, method: str = "DOP853", rtol: float = 1e-9, atol: float = 1e-11,
+def run(mech: Any = None, *, method: str = "CVODES", rtol: float | None = None,
+        atol: float | None = None,
         dt: float = 1e-2, duration: float = DURATION, prestress: float = PRESTRESS) -> Any:
     """The default run: the 3-RRR's tracking run, the prestress stepping at T_STEP."""
     from closedchain.simulation.core import simulate_mechanism

@@ -122,10 +122,11 @@ def start(mech: Any) -> tuple[np.ndarray, np.ndarray]:
 
 def crank_torque(t: float) -> float:
     """The default run's drive torque T(t) (N m)."""
-    return TORQUE_AMPLITUDE * math.sin(2.0 * math.pi * TORQUE_FREQUENCY * t)
+    return TORQUE_AMPLITUDE * np.sin(2.0 * np.pi * TORQUE_FREQUENCY * t)  # numpy: traceable
 
 
-def run(mech: Any = None, *, method: str = "DOP853", rtol: float = 1e-9, atol: float = 1e-11,
+def run(mech: Any = None, *, method: str = "CVODES", rtol: float | None = None,
+        atol: float | None = None,
         dt: float = 1e-3, duration: float = DURATION) -> Any:
     """The default run: from :func:`start` (the crank turns full circles), the drive torque
     :func:`crank_torque`, 3 s."""

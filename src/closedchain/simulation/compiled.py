@@ -64,12 +64,19 @@ class CompiledDrive:
     size: int
     #: what ``fn`` is (equal keys: the same function, so integrators are reused)
     key: tuple[Any, ...] = ()
+    #: ``seg -> (fn, key)`` where the function differs from segment to segment
+    per_segment: Callable[[Segment], tuple[ca.Function, tuple[Any, ...]]] | None = None
 
-    def values(self, t: np.ndarray, thetas: np.ndarray) -> np.ndarray:
+    def function(self, seg: Segment) -> tuple[ca.Function, tuple[Any, ...]]:
+        """The drive's function on ``seg`` and its key."""
+        return (self.fn, self.key) if self.per_segment is None else self.per_segment(seg)
+
+    def values(self, t: np.ndarray, thetas: np.ndarray, fn: ca.Function | None = None
+               ) -> np.ndarray:
         """``w`` at many times (one row each), ``thetas`` one column per time."""
         if not t.size:
             return np.zeros((0, self.size))
-        out = self.fn.map(t.size)(t[None, :], thetas)
+        out = (fn or self.fn).map(t.size)(t[None, :], thetas)
         return np.array(out).reshape(self.size, t.size).T
 
 
@@ -97,6 +104,21 @@ def _drive_function(key: tuple[Any, ...], build: Callable[[], ca.Function]) -> c
             _DRIVE_FUNCTIONS.clear()
         fn = _DRIVE_FUNCTIONS[key] = build()
     return fn
+
+
+def traced_drive(exprs: Sequence[ca.SX]) -> CompiledDrive:
+    """Inputs given as CasADi expressions of one symbol ``t`` each (traced functions)."""
+    t = ca.SX.sym("t")
+    theta = ca.SX.sym("theta", 0)
+    parts = []
+    for e in exprs:
+        free = ca.symvar(e)
+        parts.append(ca.substitute(e, free[0], t) if free else e)
+    w = ca.vertcat(*parts)
+    fn = ca.Function("cc_drive", [t, theta], [w])
+    key = ("traced", fn.serialize())
+    return CompiledDrive(_drive_function(key, lambda: fn), lambda seg: np.zeros(0),
+                         len(parts), key)
 
 
 #: theta of a path reference: piece (x0, y0, cos, sin, k, cx, cy, rs, h0, s_start,
@@ -131,10 +153,10 @@ def _path_expr(t: ca.SX, th: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
             ca.vertcat(ax * ds2 + tx * dds, ay * ds2 + ty * dds))
 
 
-def path_theta(reference: Any, seg: Segment) -> np.ndarray:
-    """The piece and time-law branch of ``reference`` that hold inside ``seg``."""
+def path_theta(reference: Any, at: float) -> np.ndarray:
+    """The piece and time-law branch of ``reference`` that hold at the time ``at``."""
     law, path = reference.law, reference.path
-    tm = seg.midpoint
+    tm = at
     tau = (tm - law.t0) / law.duration
     if tau <= 0.0:
         a, b = 0.0, 0.0
@@ -182,20 +204,20 @@ def path_drive(reference: Any, layout: Sequence[tuple[np.ndarray, np.ndarray]], 
         for ts, v in steps:
             if seg.midpoint >= ts:
                 value = v
-        return np.r_[path_theta(reference, seg), value]
+        return np.r_[path_theta(reference, seg.midpoint), value]
 
     return CompiledDrive(fn, theta, size, key)
 
 
 # ---------------------------------------------------------------------- integration
-def _integrator(cl: ClosedLoop, drive: CompiledDrive, method: str, rtol: float, atol: float,
-                grid: np.ndarray, max_steps: int) -> ca.Function:
+def _integrator(cl: ClosedLoop, drive_fn: ca.Function, method: str, rtol: float,
+                atol: float, grid: np.ndarray, max_steps: int) -> ca.Function:
     n = cl.feedback.system.state_dim
     x = ca.MX.sym("x", n)
     t = ca.MX.sym("t")
-    n_theta = drive.fn.size1_in(1)
+    n_theta = drive_fn.size1_in(1)
     par = ca.MX.sym("p", n_theta + 2)  # theta, the segment's start time, HEALTH_MIN
-    w = drive.fn(t + par[n_theta], par[:n_theta])
+    w = drive_fn(t + par[n_theta], par[:n_theta])
     args = [x, w, *(ca.DM(np.asarray(cl.fixed[i], float)) for i in sorted(cl.fixed))]
     ode = cl.function("cc_rhs")(*args)
     quad = ca.fmax(0, par[n_theta + 1] - cl.function("cc_health")(*args))
@@ -255,6 +277,7 @@ def integrate_compiled(
                 cl, x, seg.ta, drive_at(seg.inside(seg.ta)), subject), t=seg.ta)
             return res
         theta = drive.theta(seg)
+        drive_fn, drive_key = drive.function(seg)
         kept = seg.t_keep.size
         spent = res.nfev
         columns: list[np.ndarray] = []
@@ -265,9 +288,9 @@ def integrate_compiled(
             rel = grid[grid > t_a] - t_a
             if not rel.size:
                 continue
-            key = ("cvodes", method, rtol, atol, max_steps, drive.key, rel.tobytes())
+            key = ("cvodes", method, rtol, atol, max_steps, drive_key, rel.tobytes())
             integ = cl.memo(key, lambda rel=rel: _integrator(
-                cl, drive, method, rtol, atol, rel, max_steps), limit=32)
+                cl, drive_fn, method, rtol, atol, rel, max_steps), limit=32)
             tw = time.perf_counter()
             try:
                 out = integ(x0=x_seg, p=np.r_[theta, t_a, health_min])

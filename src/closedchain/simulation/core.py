@@ -51,8 +51,8 @@ DEFAULT_ATOL = 1e-11
 #: default tolerances of the CVODES methods: Adams' error at a given tolerance is about
 #: 1e4 times DOP853's (benchmarks/README.md), so two decades tighter give the same
 #: accuracy (S1: TCP 2e-12 m, residual 3e-12 m), at no extra cost in evaluations
-COMPILED_RTOL = 1e-11
-COMPILED_ATOL = 1e-13
+COMPILED_RTOL = 1e-12
+COMPILED_ATOL = 1e-14
 DEFAULT_DT = 1e-3
 DEFAULT_COUPLING_POLES = (-25.0, -25.0)
 #: most output samples a run may write (10 million rows is about 3 GB of CSV)
@@ -150,15 +150,16 @@ def run_integration(cl: ClosedLoop, segs: list[seg_mod.Segment], x0: np.ndarray,
                     ) -> tuple[Integration, CompiledDrive | None]:
     """Integrate the segments with ``method``: CVODES on the compiled drive where there is
     one (a drive of Python functions runs on solve_ivp instead, and the note says so)."""
-    compiled = drive.compiled() if method in COMPILED_METHODS else None
+    compiled = drive.compiled(segs) if method in COMPILED_METHODS else None
     kw = {"rtol": rtol, "atol": atol, "max_rhs": max_rhs, "progress": progress,
           "subject": subject}
     if compiled is not None:
         return integrate_compiled(cl, segs, x0, compiled, drive, method=method, **kw), compiled
     if method in COMPILED_METHODS:
         integ = integrate(cl, segs, x0, drive, method=FALLBACK_METHOD, **kw)
-        integ.notes.append(f"{method} needs the inputs as constants or CasADi expressions; "
-                           f"Python functions of t ran on solve_ivp {FALLBACK_METHOD}")
+        integ.notes.append(f"{method} needs the inputs as constants, functions of t that "
+                           "trace to CasADi expressions (numpy, no branches on t) or paths; "
+                           f"these ran on solve_ivp {FALLBACK_METHOD}")
         return integ, None
     return integrate(cl, segs, x0, drive, method=method, **kw), None
 
@@ -253,9 +254,11 @@ def simulate_mechanism(
         poles = DEFAULT_COUPLING_POLES if coupling_poles is None else tuple(
             float(v) for v in coupling_poles)
         jac = method in IMPLICIT_METHODS
-        key = ("mechanism", id(mech), x0.tobytes(), id(controller), poles, jac)
+        key = ("mechanism", id(mech), x0.tobytes(), _controller_key(controller), poles, jac)
         cl, reused = cached_closed_loop(key, lambda: build_closed_loop_for(
             mech, x0, controller=controller, coupling_poles=poles, jacobian=jac))
+        if reused and controller is not None and cl.tracking.spec is not controller:
+            cl = _with_reference(cl, controller)
         build_time = (0.0 if reused else mech.build_time_s) + (time.perf_counter() - t_b)
     else:
         _check_closed_loop(closed_loop, mech, controller)
@@ -272,11 +275,30 @@ def simulate_mechanism(
         "closed_loop": "reused" if reused or closed_loop is not None else "built",
         "method": method, "rtol": rtol, "atol": atol, "dt": dt, "duration": duration,
         "breakpoints": [0.0] + [s.tb for s in segs], "health_min": HEALTH_MIN,
-    }, driven=controller is not None or _driven(drive_in))
+    }, driven=controller is not None or _driven(drive_in), segs=segs)
     if integ.failure is not None:
         integ.failure.partial = traj
         raise integ.failure
     return traj
+
+
+def _controller_key(controller: Tracking | None) -> Any:
+    """What the closed loop depends on in a controller: its outputs, poles and names (the
+    reference enters as the drive, so another reference reuses the closed loop)."""
+    if controller is None:
+        return None
+    return (repr(list(controller.outputs)), tuple(float(p) for p in controller.poles),
+            None if controller.names is None else tuple(controller.names))
+
+
+def _with_reference(cl: ClosedLoop, controller: Tracking) -> ClosedLoop:
+    """The closed loop ``cl`` tracking ``controller``'s reference (its compiled code, its
+    integrators and the rest shared)."""
+    import dataclasses
+
+    law = cl.tracking.with_reference(controller.reference, controller.all_breakpoints())
+    law = dataclasses.replace(law, spec=controller)
+    return dataclasses.replace(cl, tracking=law, _memo=cl._memo)
 
 
 def _driven(drive: Any) -> bool:
@@ -288,12 +310,13 @@ def _driven(drive: Any) -> bool:
 
 def _trajectory(mech: Any, cl: ClosedLoop, integ: Integration, x0: np.ndarray,
                 drive: Callable[[float], np.ndarray], compiled: CompiledDrive | None,
-                build_time: float, settings: dict[str, Any], *, driven: bool) -> Trajectory:
+                build_time: float, settings: dict[str, Any], *, driven: bool,
+                segs: Sequence[seg_mod.Segment] | None = None) -> Trajectory:
     n_state = x0.size
     tt, xx = integ.samples(n_state)
     seg_index = (np.concatenate(integ.segment_index) if integ.segment_index
                  else np.zeros(0, int))
-    samples = Samples(cl, tt, xx, seg_index, integ.thetas, compiled, drive)
+    samples = Samples(cl, tt, xx, seg_index, integ.thetas, compiled, drive, segs)
     fb = cl.feedback
     cda = fb.cda
     consistent, c0 = start_residual(fb, x0, cl)

@@ -493,6 +493,37 @@ class QuinticTimeLaw:
         return f"QuinticTimeLaw(t0={self.t0!r}, duration={self.duration!r}, length={self.length!r})"
 
 
+def quintic_symbolic(t: Any, at: float, t0: float, duration: float) -> tuple[Any, Any, Any]:
+    """``(sigma, sigma', sigma'')`` of the normalised quintic ``10 tau^3 - 15 tau^4 + 6 tau^5``
+    (``tau = (t - t0) / duration``, resting at 0 before and 1 after) as CasADi expressions
+    of ``t``, on the branch that holds at the time ``at``."""
+    tau_at = (at - t0) / duration
+    if tau_at <= 0.0:
+        return 0.0 * t, 0.0 * t, 0.0 * t
+    if tau_at >= 1.0:
+        return 0.0 * t + 1.0, 0.0 * t, 0.0 * t
+    tau = (t - t0) / duration
+    w = 1.0 - tau
+    return (tau**3 * (10.0 + tau * (6.0 * tau - 15.0)), 30.0 * tau * tau * w * w / duration,
+            60.0 * tau * w * (1.0 - 2.0 * tau) / (duration * duration))
+
+
+class Step:
+    """A piecewise-constant reference value: ``before`` until ``t_step``, ``after`` from then
+    on (right-continuous); for a relative-degree-0 output such as a prestress."""
+
+    def __init__(self, t_step: float, after: float, before: float = 0.0) -> None:
+        self.t_step, self.after, self.before = float(t_step), float(after), float(before)
+        self.breakpoints = (self.t_step,)
+
+    def __call__(self, t: float) -> float:
+        return self.before if t < self.t_step else self.after
+
+    def symbolic(self, t: Any, at: float) -> Any:
+        """The value on the side of the step where ``at`` lies."""
+        return 0.0 * t + self(at)
+
+
 class Reference:
     """A path traversed with a time law: the desired TCP trajectory.
 
@@ -538,6 +569,16 @@ class Reference:
             np.array((tx * ds, ty * ds)),
             np.array((ax * ds2 + tx * dds, ay * ds2 + ty * dds)),
         )
+
+    def symbolic(self, t: Any, at: float) -> tuple[Any, Any, Any]:
+        """``(y_ref, dy_ref, ddy_ref)`` as CasADi expressions of the symbol ``t``, on the
+        path piece and time-law branch that hold at the time ``at`` (for the compiled
+        integrator; the same formulas as :meth:`__call__`)."""
+        from closedchain.simulation.compiled import N_PATH_THETA, _path_expr, path_theta
+
+        theta = path_theta(self, at)
+        assert theta.size == N_PATH_THETA
+        return _path_expr(t, theta)
 
     def positions(self, times: np.ndarray) -> np.ndarray:
         """``y_ref`` at many times at once (vectorised), shape ``(n, 2)``."""

@@ -28,7 +28,7 @@ class Samples:
 
     def __init__(self, cl: ClosedLoop, t: np.ndarray, x: np.ndarray, segment: np.ndarray,
                  thetas: dict[int, np.ndarray], compiled_drive: Any,
-                 drive_at: Callable[[float], np.ndarray]) -> None:
+                 drive_at: Callable[[float], np.ndarray], segs: Any = None) -> None:
         self.cl = cl
         self.t = t
         self.x = x
@@ -36,6 +36,7 @@ class Samples:
         self.thetas = thetas
         self.compiled_drive = compiled_drive
         self.drive_at = drive_at
+        self.segs = None if segs is None else {sg.index: sg for sg in segs}
 
     @cached_property
     def drives(self) -> np.ndarray:
@@ -43,13 +44,16 @@ class Samples:
         n, size = self.t.size, self.cl.drive_size
         out = np.empty((n, size))
         done = np.zeros(n, bool)
-        if self.compiled_drive is not None and self.thetas:
+        drive = self.compiled_drive
+        if drive is not None and self.thetas:
             done = np.isin(self.segment, list(self.thetas))
-            idx = np.flatnonzero(done)
-            if idx.size:
-                table = {k: v for k, v in self.thetas.items()}
-                thetas = np.stack([table[int(k)] for k in self.segment[idx]], axis=1)
-                out[idx] = self.compiled_drive.values(self.t[idx], thetas)
+            for k, theta in self.thetas.items():
+                idx = np.flatnonzero(self.segment == k)
+                if not idx.size:
+                    continue
+                fn = drive.function(self.segs[k])[0] if self.segs is not None else None
+                thetas = np.repeat(np.asarray(theta, float)[:, None], idx.size, axis=1)
+                out[idx] = drive.values(self.t[idx], thetas, fn)
         for k in np.flatnonzero(~done):
             out[k] = self.drive_at(float(self.t[k]))
         return out

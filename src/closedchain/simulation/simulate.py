@@ -282,7 +282,7 @@ class RobotReferenceDrive:
             w[6] = value
         return w
 
-    def compiled(self) -> CompiledDrive:
+    def compiled(self, segs: Any = None) -> CompiledDrive:
         """The same ``w(t)`` as CasADi expressions of t (the compiled integrator's)."""
         layout = [(np.array([k, 3 + k]), np.array([0, 1])) for k in range(3)]
         return path_drive(self.reference, layout, self.buf.size, self.steps,
@@ -439,7 +439,8 @@ def _simulate_robot(
         "notes": prep.notes,
     }
     traj = core._trajectory(cl.mechanism, cl, integ, prep.x0, drive, compiled, build_time,
-                            settings, driven=cl.tracking is not None or bool(np.any(u_const)))
+                            settings, driven=cl.tracking is not None or bool(np.any(u_const)),
+                            segs=segs)
     result = SimulationResult.from_trajectory(
         traj, params=params, scenario=sc, n_extra=n_extra,
         torque_free=(cl.tracking is None and not np.any(u_const)),
