@@ -192,12 +192,19 @@ def main(argv: list[str] | None = None) -> int:
 
     rows: list[Row] = []
     checks: list[str] = []
+    done: list[str] = []  # the scenarios that ran
     failed = False
     for sc in args.scenarios:
         name = SCENARIOS[sc]
         print(f"\n== {sc} ({name}) ==")
         t0 = time.perf_counter()
-        r_ref = cc.simulate(name, params, method="DOP853", rtol=REF_RTOL, atol=REF_ATOL)
+        try:
+            r_ref = cc.simulate(name, params, method="DOP853", rtol=REF_RTOL, atol=REF_ATOL)
+        except Exception as exc:  # e.g. S3 on a robot the built-in controller does not fit
+            notes.append(f"{sc} skipped: closedchain's reference run failed: {exc}")
+            print("note:", notes[-1])
+            continue
+        done.append(sc)
         t_ref, tcp_ref = np.asarray(r_ref.t), np.asarray(r_ref.tcp)
         msg = (f"{sc} reference: closedchain DOP853 rtol {REF_RTOL:g} atol {REF_ATOL:g}, "
                f"{t_ref.size} samples ({time.perf_counter() - t0:.2f} s, the first call in "
@@ -260,7 +267,11 @@ def main(argv: list[str] | None = None) -> int:
     total = time.perf_counter() - t_start
 
     table = format_table(rows)
-    summary = format_summary(rows, args.scenarios)
+    args.scenarios = done
+    if not done:
+        print("error: no scenario ran")
+        return 1
+    summary = format_summary(rows, done)
     print("\n" + table + "\n\n" + summary)
     print(f"\ntotal run time {total:.1f} s")
     write_outputs(args, rows, table, summary, checks + builds, notes, total, METHODS,
