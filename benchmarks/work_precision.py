@@ -396,7 +396,8 @@ def write_outputs(args: argparse.Namespace, rows: list[Row], table: str, summary
     fig, axes = plt.subplots(1, len(scs), figsize=(5.4 * len(scs), 4.8), squeeze=False)
     keys = list(dict.fromkeys((r.side, r.method) for r in rows))
     cmap = plt.get_cmap("tab20")
-    colour = {k: cmap(i % 20) for i, k in enumerate(keys)}
+    # the ten dark tab20 colours first, then the light ones
+    colour = {k: cmap((2 * i) % 20 + (2 * i // 20) % 2) for i, k in enumerate(keys)}
     handles: dict[str, Any] = {}
     for ax, sc in zip(axes[0], scs, strict=True):
         series: dict[tuple[str, str], list[Row]] = {}

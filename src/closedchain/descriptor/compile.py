@@ -228,9 +228,9 @@ def _densified(fun: ca.Function) -> ca.Function:
     return ca.Function(fun.name(), ins, outs, fun.name_in(), fun.name_out(), {"cse": True})
 
 
-FLAGS = ("-O2", "-shared", "-fPIC", "-fno-math-errno")
+FLAGS = ("-O2", "-fPIC", "-fno-math-errno", "-shared")
 #: what a library holds besides CasADi's code (2: the ``<name>_bulk`` loops)
-_LIBRARY_FORMAT = "2"
+_LIBRARY_FORMAT = "3"
 
 
 def compile_library(name: str, functions: Sequence[ca.Function]) -> Path | None:
@@ -253,20 +253,43 @@ def compile_library(name: str, functions: Sequence[ca.Function]) -> Path | None:
     if library.exists():
         return library
     with tempfile.TemporaryDirectory(dir=root) as tmp:
-        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        for fun in functions:
-            gen.add(fun)
-        gen.generate(tmp + os.sep)  # a folder prefix: no change of the working directory
-        cfile = Path(tmp) / f"{name}.c"
-        with cfile.open("a") as fh:
-            fh.write("".join(_bulk_source(fun) for fun in functions))
+        objects = _compile_parallel(cc, functions, Path(tmp))
+        if objects is None:
+            return None
         tmp_lib = Path(tmp) / "lib.so"
-        proc = subprocess.run([cc, *FLAGS, "-o", str(tmp_lib), str(Path(tmp) / f"{name}.c"),
-                               "-lm"], capture_output=True, text=True)
+        proc = subprocess.run([cc, *FLAGS, "-o", str(tmp_lib), *map(str, objects), "-lm"],
+                              capture_output=True, text=True)
         if proc.returncode != 0:
             return None
         os.replace(tmp_lib, library)
     return library
+
+
+def _compile_parallel(cc: str, functions: Sequence[ca.Function], folder: Path
+                      ) -> list[Path] | None:
+    """One C file per function (CasADi's code and its ``_bulk`` loop), compiled to object
+    files by concurrent compiler runs (the machine's cores), for one link."""
+    jobs, objects = [], []
+    for i, fun in enumerate(functions):
+        gen = ca.CodeGenerator(f"f{i}.c", {"with_header": False})
+        gen.add(fun)
+        gen.generate(str(folder) + os.sep)  # a folder prefix: no change of directory
+        cfile = folder / f"f{i}.c"
+        with cfile.open("a") as fh:
+            fh.write(_bulk_source(fun))
+        objects.append(folder / f"f{i}.o")
+        jobs.append([cc, *FLAGS[:-1], "-c", "-o", str(objects[-1]), str(cfile)])
+    width = max(1, min(len(jobs), os.cpu_count() or 1))
+    running: list[subprocess.Popen] = []
+    ok = True
+    for cmd in jobs:
+        while len(running) >= width:
+            ok &= running.pop(0).wait() == 0
+        running.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
+                                        stderr=subprocess.DEVNULL))
+    for proc in running:
+        ok &= proc.wait() == 0
+    return objects if ok else None
 
 
 def _bulk_source(fun: ca.Function) -> str:

@@ -130,6 +130,9 @@ def simulate_mechanism_command(args: argparse.Namespace) -> int:
     print(f"{traj.mechanism.name}: {s['n_samples']} samples to t = {s['t_end']:.4g} s, "
           f"integration {s['wall_time_s']:.3f} s, {s['n_rhs_evaluations']} rhs evaluations, "
           f"build {s['build_time_s']:.2f} s")
+    print(f"  integrator: {s['settings'].get('integrator', s['solver']['method'])}")
+    for note in s["settings"].get("notes") or ():
+        print(f"  note: {note}")
     line = f"  max |c| {resid:.3g}" if resid is not None else "  "
     if s["energy_drift_rel"] is not None:
         line += f", energy drift {s['energy_drift_rel']:.3g}"

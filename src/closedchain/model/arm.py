@@ -50,6 +50,12 @@ def parameter_symbols() -> tuple[sp.Symbol, ...]:
     return tuple(sp.symbols(" ".join(ARM_PARAMETER_NAMES), real=True))
 
 
+def _simplify(expr: sp.Expr) -> sp.Expr:
+    """``cos q1 cos q2 + sin q1 sin q2 -> cos(q1 - q2)`` and common factors out: the arm's
+    entries in the paper's form (eq. 8), at a third of :func:`sympy.simplify`'s cost."""
+    return sp.factor_terms(sp.trigsimp(expr))
+
+
 @lru_cache(maxsize=1)
 def derive_arm() -> ArmEquations:
     """Derive one arm's equations of motion by Lagrange's method (eqs. 1-8).
@@ -101,17 +107,17 @@ def derive_arm() -> ArmEquations:
 
     mass = method.mass_matrix.applyfunc(_plain)
     forcing = method.forcing.applyfunc(_plain)
-    g_f = forcing.jacobian([fx, fy]).applyfunc(sp.simplify)
-    g_tau = forcing.jacobian([tau]).applyfunc(sp.simplify)
-    coriolis = (-(forcing - g_f * sp.Matrix([fx, fy]) - g_tau * tau)).applyfunc(sp.simplify)
-    mass = mass.applyfunc(sp.simplify)
+    g_f = forcing.jacobian([fx, fy]).applyfunc(_simplify)
+    g_tau = forcing.jacobian([tau]).applyfunc(_simplify)
+    coriolis = (-(forcing - g_f * sp.Matrix([fx, fy]) - g_tau * tau)).applyfunc(_simplify)
+    mass = mass.applyfunc(_simplify)
     tip_pos = sp.Matrix(
         [
             r0x + tip.pos_from(base).dot(frame_n.x),
             r0y + tip.pos_from(base).dot(frame_n.y),
         ]
     ).applyfunc(_plain)
-    energy = sp.simplify(_plain(sum(b.kinetic_energy(frame_n) for b in (body1, body2, tcp))))
+    energy = _simplify(_plain(sum(b.kinetic_energy(frame_n) for b in (body1, body2, tcp))))
     return ArmEquations(
         q=qs,
         dq=dqs,

@@ -105,6 +105,9 @@ def _report(result, paths) -> None:
     print(f"{result.scenario.name}: {s['n_samples']} samples to t = {s['t_end']:.4g} s, "
           f"integration {s['wall_time_s']:.3f} s, {s['n_rhs_evaluations']} rhs evaluations, "
           f"build {s['build_time_s']:.2f} s")
+    print(f"  integrator: {s['settings'].get('integrator', s['solver']['method'])}")
+    for note in s["settings"].get("notes") or ():
+        print(f"  note: {note}")
     extra = f"max |c| {resid:.3g} m" if resid is not None else ""
     if drift is not None:
         extra += f", energy drift {drift:.3g}"
