@@ -229,8 +229,9 @@ def _densified(fun: ca.Function) -> ca.Function:
 
 
 FLAGS = ("-O2", "-fPIC", "-fno-math-errno", "-shared")
-#: what a library holds besides CasADi's code (2: the ``<name>_bulk`` loops)
-_LIBRARY_FORMAT = "3"
+#: what a library holds besides CasADi's code (the ``<name>_bulk`` loops, the call
+#: counters ``<name>_calls``)
+_LIBRARY_FORMAT = "4"
 
 
 def compile_library(name: str, functions: Sequence[ca.Function]) -> Path | None:
@@ -275,8 +276,7 @@ def _compile_parallel(cc: str, functions: Sequence[ca.Function], folder: Path
         gen.add(fun)
         gen.generate(str(folder) + os.sep)  # a folder prefix: no change of directory
         cfile = folder / f"f{i}.c"
-        with cfile.open("a") as fh:
-            fh.write(_bulk_source(fun))
+        cfile.write_text(_counted(cfile.read_text(), fun.name()) + _bulk_source(fun))
         objects.append(folder / f"f{i}.o")
         jobs.append([cc, *FLAGS[:-1], "-c", "-o", str(objects[-1]), str(cfile)])
     width = max(1, min(len(jobs), os.cpu_count() or 1))
@@ -290,6 +290,85 @@ def _compile_parallel(cc: str, functions: Sequence[ca.Function], folder: Path
     for proc in running:
         ok &= proc.wait() == 0
     return objects if ok else None
+
+
+def _eval_signature(name: str) -> str:
+    return (f"CASADI_SYMBOL_EXPORT int {name}(const casadi_real** arg, casadi_real** res, "
+            "casadi_int* iw, casadi_real* w, int mem)")
+
+
+def _counted(source: str, name: str) -> str:
+    """The generated C with ``name`` counting its calls (``<name>_calls(reset)`` reads the
+    count of this thread): the compiled integrator's evaluation count, without asking
+    CasADi for its statistics."""
+    sig = _eval_signature(name)
+    if sig not in source:
+        return source
+    inner = sig.replace("CASADI_SYMBOL_EXPORT int " + name, f"static int {name}_uncounted")
+    return source.replace(sig, inner) + f"""
+static __thread long long {name}_n_calls = 0;
+CASADI_SYMBOL_EXPORT long long {name}_calls(int reset) {{
+  long long n = {name}_n_calls;
+  if (reset) {name}_n_calls = 0;
+  return n;
+}}
+{sig} {{
+  ++{name}_n_calls;
+  return {name}_uncounted(arg, res, iw, w, mem);
+}}
+"""
+
+
+def sink_library(n: int) -> Path | None:
+    """A compiled CasADi external ``cc_sink{n}(x, k)`` that stores the column ``x`` (``n``
+    numbers) as row ``k`` of a numpy array set by ``cc_sink{n}_set(pointer)``.
+
+    Mapped over the output grid of an integrator inside a CasADi function, it hands the
+    samples straight to numpy (a DM of ``n x m`` numbers would cross into Python one float
+    at a time).  The pointer is per thread.
+    """
+    cc = _compiler()
+    if cc is None:
+        return None
+    name = f"cc_sink{n}"
+    x, k = ca.SX.sym("x", n), ca.SX.sym("k")
+    template = ca.Function(name, [x, k], [0 * k + 0 * ca.sum1(x)])
+    root = work_dir()
+    digest = hashlib.sha256(f"sink {_LIBRARY_FORMAT} {template.serialize()}".encode())
+    library = root / f"{name}-{digest.hexdigest()[:24]}.so"
+    if library.exists():
+        return library
+    with tempfile.TemporaryDirectory(dir=root) as tmp:
+        gen = ca.CodeGenerator("sink.c", {"with_header": False})
+        gen.add(template)
+        gen.generate(tmp + os.sep)
+        cfile = Path(tmp) / "sink.c"
+        source = cfile.read_text()
+        sig = _eval_signature(name)
+        if sig not in source:
+            return None
+        source = source.replace(sig, sig.replace("CASADI_SYMBOL_EXPORT int " + name,
+                                                 f"static int {name}_template"))
+        source += f"""
+static __thread casadi_real* {name}_base = 0;
+CASADI_SYMBOL_EXPORT void {name}_set(casadi_real* base) {{ {name}_base = base; }}
+{sig} {{
+  casadi_int i, row;
+  if (res[0]) res[0][0] = 0;
+  if (!{name}_base || !arg[1]) return 0;
+  row = (casadi_int) arg[1][0];
+  for (i = 0; i < {n}; ++i) {name}_base[row * {n} + i] = arg[0] ? arg[0][i] : 0;
+  return 0;
+}}
+"""
+        cfile.write_text(source)
+        tmp_lib = Path(tmp) / "lib.so"
+        proc = subprocess.run([cc, *FLAGS, "-o", str(tmp_lib), str(cfile), "-lm"],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            return None
+        os.replace(tmp_lib, library)
+    return library
 
 
 def _bulk_source(fun: ca.Function) -> str:

@@ -9,8 +9,8 @@ parameters and the gains:
 
 * ``rhs``: the closed-loop vector field (the hot path);
 * ``outputs``: inputs, constraint forces ``x2 = r11 + f1 u``, tracked outputs
-  and the health (``drive_layout`` names the pieces); ``state_outputs``: the
-  residuals ``c`` and the mechanism's declared outputs (``state_layout``);
+  and the health (``drive_layout`` names the pieces); ``cc_state_<key>``: the
+  residuals ``c`` and each declared output (``state_layout``), functions of the state;
 * ``health``: the smallest ``|det| / prod ||row||`` of the coupling matrix
   ``M_B1`` and of the decoupling matrix: 0 where either is singular;
 * ``jac``: ``d rhs / dx`` for the implicit integrators.
@@ -69,8 +69,6 @@ class ClosedLoop:
     #: (``c`` and the declared outputs)
     drive_layout: Mapping[str, int] = field(default_factory=dict)
     state_layout: Mapping[str, int] = field(default_factory=dict)
-    #: ``x -> [c; declared]`` (bound to the parameters)
-    state_outputs: Callable[..., np.ndarray] | None = field(default=None, repr=False)
     #: what this process built on top (integrators per grid, maps): see :meth:`memo`
     _memo: dict[Any, Any] = field(default_factory=dict, repr=False)
 
@@ -181,6 +179,11 @@ def health_expr(feedback: CouplingFeedback, lin: IOLinearization | None) -> ca.S
     return ca.mmin(ca.vertcat(*parts)) if parts else ca.SX(1.0)
 
 
+def state_function(key: str) -> str:
+    """The C name of the compiled function of the state output ``key``."""
+    return "cc_state_" + "".join(ch if ch.isalnum() else "_" for ch in key)
+
+
 def scalar_declared(mech: Any) -> tuple[str, ...]:
     """The declared outputs sampled along a run: all but the model's matrices."""
     skip = {"mass_matrix", "forcing", "constraint_jacobian", "input_matrix"}
@@ -201,8 +204,8 @@ def build_closed_loop_of(
 
     One C library (one compiler run, cached on disk) holds every function: ``cc_rhs``
     (and ``jac_cc_rhs`` with ``jacobian``), ``cc_health``, ``cc_drive_out`` (inputs,
-    constraint forces, tracked outputs, health: they need the drive) and ``cc_state_out``
-    (residuals and declared outputs: functions of the state alone).
+    constraint forces, tracked outputs, health: they need the drive) and
+    ``cc_state_<key>`` (the residuals and each declared output: functions of the state).
     """
     t0 = time.perf_counter()
     s = feedback.system
@@ -243,21 +246,22 @@ def build_closed_loop_of(
         f_rhs_sx,
         ca.Function("cc_health", ins, [health]),
         ca.Function("cc_drive_out", ins, [ca.vertcat(u_expr, forces, *tracked, health)]),
-        ca.Function("cc_state_out", [x, p], [ca.vertcat(s.c, *flat)]),
+        # one function per state output, each evaluated only when asked for
+        *(ca.Function(state_function(k), [x, p], [e])
+          for k, e in zip(state_layout, [s.c, *flat], strict=True)),
     ]
     if jacobian:  # dense for solve_ivp; jac_cc_rhs (CasADi's naming) for CVODES' Newton
         funs += [ca.Function("cc_jac", ins, [ca.jacobian(xdot, x)]), f_rhs_sx.jacobian()]
     compiled, library = compile_functions(funs, "cc_loop" + ("_jac" if jacobian else ""))
-    f_rhs, f_health, f_drive, f_state = compiled[:4]
+    f_rhs, f_health, f_drive = compiled[:3]
     return ClosedLoop(
         mechanism=mech, feedback=feedback, tracking=tracking,
-        rhs=f_rhs.bind(fixed), jac=compiled[4].bind(fixed) if jacobian else None,
+        rhs=f_rhs.bind(fixed), jac=compiled[-2].bind(fixed) if jacobian else None,
         outputs=f_drive.bind(fixed), health=f_health.bind(fixed), layout=layout,
         declared=names, build_time_s=time.perf_counter() - t0,
         drive_size=int(drive.numel()), model=model,
         compiled={f.name: f for f in compiled}, fixed=fixed, library=library,
         drive_layout=drive_layout, state_layout=state_layout,
-        state_outputs=f_state.bind({1: s.p_value}),
     )
 
 

@@ -26,6 +26,7 @@ with the condition numbers and keeps the samples so far.
 
 from __future__ import annotations
 
+import ctypes
 import time
 from bisect import bisect_right
 from collections.abc import Callable, Sequence
@@ -35,6 +36,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from closedchain.descriptor.compile import sink_library
 from closedchain.errors import SimulationError
 from closedchain.simulation import integrate as integrate_mod
 from closedchain.simulation.closed_loop import ClosedLoop
@@ -210,6 +212,95 @@ def path_drive(reference: Any, layout: Sequence[tuple[np.ndarray, np.ndarray]], 
 
 
 # ---------------------------------------------------------------------- integration
+@dataclass
+class _Runner:
+    """CVODES on one output grid: with a sink (the samples go straight into a numpy array,
+    the evaluations are counted in the compiled code) or plain (CasADi's DM and stats)."""
+
+    integrator: ca.Function
+    run: ca.Function | None = None
+    set_base: Any = None
+    rhs_calls: Any = None
+    health_calls: Any = None
+
+    def __call__(self, x: np.ndarray, par: np.ndarray, n: int, m: int
+                 ) -> tuple[np.ndarray, float, dict[str, int]]:
+        """``(states (n, m), qf at the end, counts)``."""
+        if self.run is None:
+            out = self.integrator(x0=x, p=par)
+            st = self.integrator.stats()
+            qf = np.array(out["qf"]).ravel()
+            return (np.array(out["xf"]).reshape(n, -1), float(qf[-1]) if qf.size else 0.0,
+                    {"nfev": int(st.get("nfevals", 0)), "njev": int(st.get("n_call_jacF", 0)),
+                     "nlu": int(st.get("nlinsetups", 0)),
+                     "n_health": int(st.get("n_call_quadF", 0))})
+        buf = np.empty((m, n))
+        self.rhs_calls(1)
+        self.health_calls(1)
+        self.set_base(buf.ctypes.data)
+        try:
+            _, qf = self.run(x, par)
+        finally:
+            self.set_base(None)
+        return buf.T, float(qf), {"nfev": int(self.rhs_calls(1)), "njev": 0, "nlu": 0,
+                                  "n_health": int(self.health_calls(1))}
+
+
+def _runner(cl: ClosedLoop, drive_fn: ca.Function, method: str, rtol: float, atol: float,
+            grid: np.ndarray, max_steps: int) -> _Runner:
+    integ = _integrator(cl, drive_fn, method, rtol, atol, grid, max_steps)
+    lib = _library_handles(cl)
+    n = cl.feedback.system.state_dim
+    sink = _sink(n) if lib is not None and method == "CVODES" else None
+    if sink is None:
+        return _Runner(integ)
+    ext, set_base = sink
+    x0 = ca.MX.sym("x0", n)
+    par = ca.MX.sym("p", integ.size1_in(2))
+    out = integ(x0=x0, p=par)
+    m = grid.size
+    rows = ext.map(m)(out["xf"], ca.DM(np.arange(m, dtype=float)).T)
+    run = ca.Function("cc_run", [x0, par], [ca.sum2(rows), out["qf"][:, m - 1]])
+    return _Runner(integ, run, set_base, *lib)
+
+
+def _library_handles(cl: ClosedLoop) -> tuple[Any, Any] | None:
+    """The call counters of ``cc_rhs`` and ``cc_health`` in the closed loop's library."""
+    if cl.library is None:
+        return None
+
+    def build() -> tuple[Any, Any] | None:
+        lib = ctypes.CDLL(str(cl.library))
+        try:
+            fns = (lib.cc_rhs_calls, lib.cc_health_calls)
+        except AttributeError:
+            return None
+        for f in fns:
+            f.restype, f.argtypes = ctypes.c_longlong, [ctypes.c_int]
+        return (*fns, lib)
+
+    handles = cl.memo("counters", build)
+    return None if handles is None else handles[:2]
+
+
+_SINKS: dict[int, tuple[ca.Function, Any, Any] | None] = {}
+
+
+def _sink(n: int) -> tuple[ca.Function, Any] | None:
+    """``cc_sink{n}`` as a CasADi external and its pointer setter (None: no compiler)."""
+    if n not in _SINKS:
+        path = sink_library(n)
+        if path is None:
+            _SINKS[n] = None
+        else:
+            lib = ctypes.CDLL(str(path))
+            setter = getattr(lib, f"cc_sink{n}_set")
+            setter.restype, setter.argtypes = None, [ctypes.c_void_p]
+            _SINKS[n] = (ca.external(f"cc_sink{n}", str(path)), setter, lib)
+    hit = _SINKS[n]
+    return None if hit is None else hit[:2]
+
+
 def _integrator(cl: ClosedLoop, drive_fn: ca.Function, method: str, rtol: float,
                 atol: float, grid: np.ndarray, max_steps: int) -> ca.Function:
     n = cl.feedback.system.state_dim
@@ -289,25 +380,21 @@ def integrate_compiled(
             if not rel.size:
                 continue
             key = ("cvodes", method, rtol, atol, max_steps, drive_key, rel.tobytes())
-            integ = cl.memo(key, lambda rel=rel: _integrator(
+            runner = cl.memo(key, lambda rel=rel: _runner(
                 cl, drive_fn, method, rtol, atol, rel, max_steps), limit=32)
             tw = time.perf_counter()
             try:
-                out = integ(x0=x_seg, p=np.r_[theta, t_a, health_min])
+                xf, qf, counts = runner(x_seg, np.r_[theta, t_a, health_min], x.size, rel.size)
             except RuntimeError as exc:
                 res.wall += time.perf_counter() - tw
                 stop = _Stop(_cvodes_message(exc), t_a)
                 break
             res.wall += time.perf_counter() - tw
-            stats = integ.stats()
-            res.nfev += int(stats.get("nfevals", 0))
-            res.njev += int(stats.get("n_call_jacF", 0))
-            res.nlu += int(stats.get("nlinsetups", 0))
-            res.n_health += int(stats.get("n_call_quadF", 0))
-            xf = np.array(out["xf"]).reshape(x.size, -1)
-            qf = np.array(out["qf"]).ravel()
-            bad = np.flatnonzero(qf != 0.0)
-            if bad.size:  # the matrices came near-singular: solve_ivp finds where
+            res.nfev += counts["nfev"]
+            res.njev += counts["njev"]
+            res.nlu += counts["nlu"]
+            res.n_health += counts["n_health"]
+            if qf != 0.0:  # the matrices came near-singular: solve_ivp finds where
                 stop = _Stop("near-singular", t_a)
                 break
             if not columns and grid[0] <= seg.ta:

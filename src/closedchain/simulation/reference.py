@@ -618,17 +618,17 @@ class Reference:
         s = np.union1d(np.linspace(0.0, path.length, int(n)), path.segment_starts)
         pts = path.points(s)
         first: tuple[int, int, float] | None = None  # (sample index, arm index, margin)
-        for a, arm in enumerate(arms):
-            for j, p in enumerate(pts):
-                if first is not None and j >= first[0]:
-                    break
-                m = reach_margin(arm, p)
-                if not m > margin:
-                    first = (j, a, m)
-                    break
+        for a, arm in enumerate(arms):  # reach_margin at every sample at once
+            l1, l2 = arm.lengths
+            rho = np.hypot(pts[:, 0] - arm.base[0], pts[:, 1] - arm.base[1])
+            margins = np.minimum(l1 + l2 - rho, rho - abs(l1 - l2))
+            bad = np.flatnonzero(~(margins > margin))
+            if bad.size and (first is None or bad[0] < first[0]):
+                first = (int(bad[0]), a, float(margins[bad[0]]))
         if first is None:
             return
-        j, a, m = first
+        j, a, _ = first
+        m = reach_margin(arms[a], pts[j])
         arm = arms[a]
         sj = float(s[j])
         seg = path.segment_of(sj)

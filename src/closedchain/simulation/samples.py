@@ -11,13 +11,13 @@ the TCP, a declared output) pays for nothing else.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from functools import cached_property
 from typing import Any
 
 import numpy as np
 
-from closedchain.simulation.closed_loop import ClosedLoop
+from closedchain.simulation.closed_loop import ClosedLoop, state_function
 
 #: samples per mapped call (bounds the temporary memory of one call)
 BULK_CHUNK = 200_000
@@ -62,7 +62,7 @@ class Samples:
         """``name`` at every sample in compiled calls (``None``: the closed loop's bound
         values: parameters, gains)."""
         fun = self.cl.compiled[name]
-        fixed = dict(self.cl.fixed) if name != "cc_state_out" else {
+        fixed = dict(self.cl.fixed) if not name.startswith("cc_state_") else {
             1: self.cl.feedback.system.p_value}
         n = self.t.size
         parts = []
@@ -79,12 +79,10 @@ class Samples:
         return pieces
 
     @cached_property
-    def state(self) -> dict[str, np.ndarray]:
-        """``c`` and the declared outputs (functions of the state alone)."""
-        cl = self.cl
-        if not self.t.size:
-            return {k: np.zeros((0, v)) for k, v in cl.state_layout.items()}
-        return self._split(self._mapped("cc_state_out", [self.x, None]), dict(cl.state_layout))
+    def state(self) -> _StateOutputs:
+        """``c`` and the declared outputs (functions of the state alone), each computed
+        when first read."""
+        return _StateOutputs(self)
 
     @cached_property
     def driven(self) -> dict[str, np.ndarray]:
@@ -106,5 +104,49 @@ class Samples:
         return self.drives[:, starts]
 
     @property
-    def declared(self) -> dict[str, np.ndarray]:
-        return {k: self.state[k] for k in self.cl.declared}
+    def declared(self) -> Mapping[str, np.ndarray]:
+        return _Declared(self.state, self.cl.declared)
+
+
+class _StateOutputs(Mapping[str, np.ndarray]):
+    """The state outputs of a run by name, each mapped over the samples on first read."""
+
+    def __init__(self, samples: Samples) -> None:
+        self._samples = samples
+        self._layout = dict(samples.cl.state_layout)
+        self._values: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        if key not in self._values:
+            if key not in self._layout:
+                raise KeyError(key)
+            s = self._samples
+            if not s.t.size:
+                self._values[key] = np.zeros((0, self._layout[key]))
+            else:
+                self._values[key] = s._mapped(state_function(key), [s.x, None])
+        return self._values[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._layout)
+
+    def __len__(self) -> int:
+        return len(self._layout)
+
+
+class _Declared(Mapping[str, np.ndarray]):
+    """The declared outputs (the state outputs but ``c``), lazily."""
+
+    def __init__(self, state: _StateOutputs, names: tuple[str, ...]) -> None:
+        self._state, self._names = state, names
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        if key not in self._names:
+            raise KeyError(key)
+        return self._state[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
