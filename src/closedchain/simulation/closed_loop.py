@@ -13,7 +13,8 @@ parameters and the gains:
   residuals ``c`` and each declared output (``state_layout``), functions of the state;
 * ``health``: the smallest ``|det| / prod ||row||`` of the coupling matrix
   ``M_B1`` and of the decoupling matrix: 0 where either is singular;
-* ``jac``: ``d rhs / dx`` for the implicit integrators.
+* ``jac``: ``d rhs / dx`` for the implicit integrators;
+* ``cc_ode``: CVODES' right-hand side, ``x'`` and the health watch as one more state.
 
 All of them live in one compiled library, so that the compiled integrator
 (:mod:`~closedchain.simulation.compiled`) and the bulk evaluation of the
@@ -242,6 +243,11 @@ def build_closed_loop_of(
     layout["health"] = 1
     flat = [ca.reshape(e, e.numel(), 1) for e in declared_exprs]
     f_rhs_sx = ca.Function("cc_rhs", ins, [xdot])
+    # CVODES' right-hand side: x' and the health watch z' = max(0, health_min - health),
+    # one more state that stays exactly 0 while the matrices are healthy
+    health_min = ca.SX.sym("health_min")
+    f_ode_sx = ca.Function("cc_ode", [*ins, health_min],
+                           [ca.vertcat(xdot, ca.fmax(0, health_min - health))])
     funs = [
         f_rhs_sx,
         ca.Function("cc_health", ins, [health]),
@@ -249,9 +255,10 @@ def build_closed_loop_of(
         # one function per state output, each evaluated only when asked for
         *(ca.Function(state_function(k), [x, p], [e])
           for k, e in zip(state_layout, [s.c, *flat], strict=True)),
+        f_ode_sx,
     ]
-    if jacobian:  # dense for solve_ivp; jac_cc_rhs (CasADi's naming) for CVODES' Newton
-        funs += [ca.Function("cc_jac", ins, [ca.jacobian(xdot, x)]), f_rhs_sx.jacobian()]
+    if jacobian:  # dense for solve_ivp; jac_cc_ode (CasADi's naming) for CVODES' Newton
+        funs += [ca.Function("cc_jac", ins, [ca.jacobian(xdot, x)]), f_ode_sx.jacobian()]
     compiled, library = compile_functions(funs, "cc_loop" + ("_jac" if jacobian else ""))
     f_rhs, f_health, f_drive = compiled[:3]
     return ClosedLoop(

@@ -15,9 +15,9 @@ evaluation:
   expression, extended smoothly past the segment's end, so a step of CVODES
   that overshoots the end does not see the next piece.
 
-The singularity watch is a quadrature ``q' = max(0, HEALTH_MIN - health)``
-evaluated by CVODES once per step, in compiled code: ``q`` stays exactly 0
-while the coupling and decoupling matrices are healthy.  Where it does not,
+The singularity watch is one more state ``z' = max(0, HEALTH_MIN - health)``,
+evaluated with every right-hand side in the same compiled function: ``z``
+stays exactly 0 while the coupling and decoupling matrices are healthy.  Where it does not,
 or where CVODES fails (a non-finite right-hand side, too much work), the
 segment is integrated again by :func:`~closedchain.simulation.integrate.integrate`
 (``solve_ivp`` with its terminal health event), which stops at the exact time
@@ -215,43 +215,47 @@ def path_drive(reference: Any, layout: Sequence[tuple[np.ndarray, np.ndarray]], 
 @dataclass
 class _Runner:
     """CVODES on one output grid: with a sink (the samples go straight into a numpy array,
-    the evaluations are counted in the compiled code) or plain (CasADi's DM and stats)."""
+    the evaluations are counted in the compiled code) or plain (CasADi's DM and stats).
+
+    The state is ``[x; z]`` with ``z' = max(0, HEALTH_MIN - health)``: ``z`` stays exactly
+    0 while the coupling and decoupling matrices are healthy.
+    """
 
     integrator: ca.Function
     run: ca.Function | None = None
     set_base: Any = None
-    rhs_calls: Any = None
-    health_calls: Any = None
+    ode_calls: Any = None
 
     def __call__(self, x: np.ndarray, par: np.ndarray, n: int, m: int
                  ) -> tuple[np.ndarray, float, dict[str, int]]:
-        """``(states (n, m), qf at the end, counts)``."""
+        """``(states (n, m), z at the end, counts)``."""
+        xz = np.r_[x, 0.0]
         if self.run is None:
-            out = self.integrator(x0=x, p=par)
+            out = self.integrator(x0=xz, p=par)
             st = self.integrator.stats()
-            qf = np.array(out["qf"]).ravel()
-            return (np.array(out["xf"]).reshape(n, -1), float(qf[-1]) if qf.size else 0.0,
-                    {"nfev": int(st.get("nfevals", 0)), "njev": int(st.get("n_call_jacF", 0)),
-                     "nlu": int(st.get("nlinsetups", 0)),
-                     "n_health": int(st.get("n_call_quadF", 0))})
-        buf = np.empty((m, n))
-        self.rhs_calls(1)
-        self.health_calls(1)
+            xf = np.array(out["xf"]).reshape(n + 1, -1)
+            nfev = int(st.get("nfevals", 0))
+            return xf[:n], float(xf[n, -1]), {
+                "nfev": nfev, "njev": int(st.get("n_call_jacF", 0)),
+                "nlu": int(st.get("nlinsetups", 0)), "n_health": nfev}
+        buf = np.empty((m, n + 1))
+        self.ode_calls(1)
         self.set_base(buf.ctypes.data)
         try:
-            _, qf = self.run(x, par)
+            self.run(xz, par)
         finally:
             self.set_base(None)
-        return buf.T, float(qf), {"nfev": int(self.rhs_calls(1)), "njev": 0, "nlu": 0,
-                                  "n_health": int(self.health_calls(1))}
+        nfev = int(self.ode_calls(1))
+        return buf[:, :n].T, float(buf[-1, n]), {"nfev": nfev, "njev": 0, "nlu": 0,
+                                                 "n_health": nfev}
 
 
 def _runner(cl: ClosedLoop, drive_fn: ca.Function, method: str, rtol: float, atol: float,
             grid: np.ndarray, max_steps: int) -> _Runner:
     integ = _integrator(cl, drive_fn, method, rtol, atol, grid, max_steps)
-    lib = _library_handles(cl)
-    n = cl.feedback.system.state_dim
-    sink = _sink(n) if lib is not None and method == "CVODES" else None
+    counter = _ode_counter(cl)
+    n = cl.feedback.system.state_dim + 1
+    sink = _sink(n) if counter is not None and method == "CVODES" else None
     if sink is None:
         return _Runner(integ)
     ext, set_base = sink
@@ -260,27 +264,26 @@ def _runner(cl: ClosedLoop, drive_fn: ca.Function, method: str, rtol: float, ato
     out = integ(x0=x0, p=par)
     m = grid.size
     rows = ext.map(m)(out["xf"], ca.DM(np.arange(m, dtype=float)).T)
-    run = ca.Function("cc_run", [x0, par], [ca.sum2(rows), out["qf"][:, m - 1]])
-    return _Runner(integ, run, set_base, *lib)
+    run = ca.Function("cc_run", [x0, par], [ca.sum2(rows)])
+    return _Runner(integ, run, set_base, counter)
 
 
-def _library_handles(cl: ClosedLoop) -> tuple[Any, Any] | None:
-    """The call counters of ``cc_rhs`` and ``cc_health`` in the closed loop's library."""
+def _ode_counter(cl: ClosedLoop) -> Any:
+    """The call counter of ``cc_ode`` in the closed loop's library (None: no library)."""
     if cl.library is None:
         return None
 
-    def build() -> tuple[Any, Any] | None:
+    def build() -> Any:
         lib = ctypes.CDLL(str(cl.library))
         try:
-            fns = (lib.cc_rhs_calls, lib.cc_health_calls)
+            fn = lib.cc_ode_calls
         except AttributeError:
             return None
-        for f in fns:
-            f.restype, f.argtypes = ctypes.c_longlong, [ctypes.c_int]
-        return (*fns, lib)
+        fn.restype, fn.argtypes = ctypes.c_longlong, [ctypes.c_int]
+        return (fn, lib)
 
-    handles = cl.memo("counters", build)
-    return None if handles is None else handles[:2]
+    handle = cl.memo("counter", build)
+    return None if handle is None else handle[0]
 
 
 _SINKS: dict[int, tuple[ca.Function, Any, Any] | None] = {}
@@ -304,22 +307,21 @@ def _sink(n: int) -> tuple[ca.Function, Any] | None:
 def _integrator(cl: ClosedLoop, drive_fn: ca.Function, method: str, rtol: float,
                 atol: float, grid: np.ndarray, max_steps: int) -> ca.Function:
     n = cl.feedback.system.state_dim
-    x = ca.MX.sym("x", n)
+    xz = ca.MX.sym("x", n + 1)  # the state and the health watch z
     t = ca.MX.sym("t")
     n_theta = drive_fn.size1_in(1)
     par = ca.MX.sym("p", n_theta + 2)  # theta, the segment's start time, HEALTH_MIN
     w = drive_fn(t + par[n_theta], par[:n_theta])
-    args = [x, w, *(ca.DM(np.asarray(cl.fixed[i], float)) for i in sorted(cl.fixed))]
-    ode = cl.function("cc_rhs")(*args)
-    quad = ca.fmax(0, par[n_theta + 1] - cl.function("cc_health")(*args))
+    consts = [ca.DM(np.asarray(cl.fixed[i], float)) for i in sorted(cl.fixed)]
+    ode = cl.function("cc_ode")(xz[:n], w, *consts, par[n_theta + 1])
     opts: dict[str, Any] = {"abstol": atol, "reltol": rtol, "max_num_steps": max_steps,
                             "disable_internal_warnings": True}
     if method == "CVODES":
         opts.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
     else:
         opts.update(linear_multistep_method="bdf", nonlinear_solver_iteration="newton")
-    dae = {"t": t, "x": x, "p": par, "ode": ode, "quad": quad}
-    return ca.integrator("cc_cvodes", "cvodes", dae, 0.0, grid, opts)
+    return ca.integrator("cc_cvodes", "cvodes", {"t": t, "x": xz, "p": par, "ode": ode}, 0.0,
+                         grid, opts)
 
 
 def _chunks(seg: Segment) -> list[np.ndarray]:

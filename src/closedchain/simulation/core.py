@@ -134,8 +134,12 @@ def start_residual(feedback: CouplingFeedback, x0: np.ndarray,
     def build() -> ca.Function:
         return ca.Function("cons", [s.x, s.p], [cda.phi, s.c])
 
-    f = build() if cl is None else cl.memo("consistency", build)
-    phi, c = (np.abs(np.array(v)).ravel() for v in f(x0, s.p_value))
+    def evaluate() -> tuple[np.ndarray, np.ndarray]:
+        f = build() if cl is None else cl.memo("consistency", build)
+        return tuple(np.abs(np.array(v)).ravel() for v in f(x0, s.p_value))
+
+    x0 = np.asarray(x0, float)
+    phi, c = evaluate() if cl is None else cl.memo(("start", x0.tobytes()), evaluate)
     return bool(phi.max(initial=0.0) < CONSISTENT_TOL), float(c.max(initial=0.0))
 
 

@@ -58,7 +58,25 @@ def n_samples(duration: float, dt: float) -> int:
 
 
 def segments(duration: float, dt: float, breakpoints: Iterable[float]) -> list[Segment]:
-    """The segments between ``0``, the breakpoints inside ``(0, duration)`` and ``duration``."""
+    """The segments between ``0``, the breakpoints inside ``(0, duration)`` and ``duration``.
+
+    Equal arguments give the same (read-only) segments, made once per process.
+    """
+    key = (float(duration), float(dt), tuple(sorted({float(b) for b in breakpoints})))
+    hit = _SEGMENTS.get(key)
+    if hit is None:
+        if len(_SEGMENTS) >= 64:
+            _SEGMENTS.pop(next(iter(_SEGMENTS)))
+        hit = _SEGMENTS[key] = _segments(*key)
+        for seg in hit:
+            seg.t_keep.setflags(write=False)
+    return list(hit)
+
+
+_SEGMENTS: dict[tuple[float, float, tuple[float, ...]], list[Segment]] = {}
+
+
+def _segments(duration: float, dt: float, breakpoints: Iterable[float]) -> list[Segment]:
     cuts = sorted({0.0, float(duration)} | {float(b) for b in breakpoints
                                             if 0.0 < float(b) < duration})
     t_samples = sample_times(duration, dt)

@@ -230,6 +230,26 @@ def _prepare_run(params: RobotParameters, sc: Scenario, dt: float, prestress: bo
 
 
 
+_PREPARED: dict[Any, _Run] = {}
+
+
+def _prepared_run(params: RobotParameters, sc: Scenario, dt: float, prestress: bool) -> _Run:
+    """:func:`_prepare_run`, once per process for equal arguments (a run does not change it:
+    its arrays are only read)."""
+    try:
+        key = (params, sc, float(dt), bool(prestress))
+        hash(key)
+    except TypeError:  # an unhashable scenario (lists inside): prepare afresh
+        return _prepare_run(params, sc, dt, prestress)
+    hit = _PREPARED.get(key)
+    if hit is None:
+        if len(_PREPARED) >= 64:
+            _PREPARED.pop(next(iter(_PREPARED)))
+        hit = _PREPARED[key] = _prepare_run(params, sc, dt, prestress)
+        hit.x0.setflags(write=False)
+    return hit
+
+
 def robot_reference(reference: Reference, steps: Sequence[tuple[float, float]],
                     n_extra: int) -> Callable[[float], tuple[np.ndarray, ...]]:
     """``(y, y', y'')`` of the TCP controller's outputs: the path, then the prestress.
@@ -400,7 +420,7 @@ def _simulate_robot(
     n = params.n_arms
     ctrl = sc.controller
     src = sc.source or f"built-in scenario '{sc.name}'"
-    prep = _prepare_run(params, sc, dt, prestress)
+    prep = _prepared_run(params, sc, dt, prestress)
     reused = closed_loop is not None
     if closed_loop is None:
         outs = robot_outputs(params, ctrl.extra_outputs, where=src) if ctrl else None
