@@ -17,7 +17,7 @@ What it measures (issue 2 item 6, issue 3 item 4, issue 4 item 6):
 3. **the coupling feedback** ``F = r11 + f1 u`` (the joint forces) and the
    closed-loop vector field ``x' = a + B r + B f u``: CasADi VM and native.
 4. **S1-S3**: ``simulate(...)`` with the default method and tolerances
-   (DOP853, rtol 1e-9, atol 1e-11): integration wall time, nfev, microseconds
+   (CVODES, rtol 1e-12, atol 1e-14): integration wall time, nfev, microseconds
    per RHS evaluation (best of 3, closed loop built beforehand).
 
     cd /work/main && PYTHONPATH=src .venv/bin/python benchmarks/bench_model.py
@@ -152,7 +152,8 @@ def main() -> int:
           f"{per_call_us(lambda: cl_free.rhs(x, u)):8.2f}")
 
     # --------------------------------------------------------------- 4. S1-S3
-    print("\n4. scenarios, DOP853 rtol 1e-9 atol 1e-11 (defaults), best of 3")
+    print("\n4. scenarios, the default method and tolerances (CVODES, rtol 1e-12, atol 1e-14),"
+          " best of 3")
     print(f"   {'':10s}{'wall (s)':>10s}{'nfev':>8s}{'us/eval':>9s}{'build (s)':>11s}"
           f"{'max|c| (m)':>12s}")
     cl_s3 = build_closed_loop(params, controller_outputs=robot_outputs(params))

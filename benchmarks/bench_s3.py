@@ -3,7 +3,9 @@
 Both run in this one process, side by side, on the same machine:
 
 * **ours**: :func:`closedchain.simulation.simulate.simulate` (``'paper'``,
-  DOP853, rtol 1e-9, atol 1e-11) with a closed loop built beforehand (the
+  DOP853 -- the same method as the baseline, not the CVODES default: this is
+  the per-evaluation comparison; ``work_precision.py`` compares the defaults --
+  rtol 1e-9, atol 1e-11) with a closed loop built beforehand (the
   warm-up build: model, CDA, feedback, controller, compiled C), so only the run
   is timed; ``wall_time_s`` is the integration alone (summary.json's figure);
 * **baseline**: :mod:`baseline` (sympy-lambdified matrices, numpy ``inv`` and
@@ -73,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     ours, ours_e2e = None, float("inf")
     for _ in range(args.repeat):
         t0 = time.perf_counter()
-        r = simulate("paper", params, rtol=RTOL, atol=ATOL, closed_loop=cl)
+        r = simulate("paper", params, method="DOP853", rtol=RTOL, atol=ATOL, closed_loop=cl)
         ours_e2e = min(ours_e2e, time.perf_counter() - t0)
         if ours is None or r.stats["wall_time_s"] < ours.stats["wall_time_s"]:
             ours = r
