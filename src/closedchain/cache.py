@@ -16,7 +16,7 @@ from pathlib import Path
 
 import closedchain
 
-_CACHE_FORMAT = "1"
+_CACHE_FORMAT = "2"
 
 
 def cache_dir() -> Path | None:
@@ -45,15 +45,57 @@ def cache_dir() -> Path | None:
 _unusable = False
 
 
+def env_flag(name: str) -> bool:
+    """An environment variable read as a boolean: unset, empty, ``0``, ``false``, ``no``
+    and ``off`` (any case) are False; anything else is True."""
+    return os.environ.get(name, "").strip().lower() not in ("", "0", "false", "no", "off")
+
+
 def cache_enabled() -> bool:
-    """False when ``CLOSEDCHAIN_NO_CACHE`` is set (a cold build every time)."""
-    return not os.environ.get("CLOSEDCHAIN_NO_CACHE")
+    """False when ``CLOSEDCHAIN_NO_CACHE`` is true (a cold build every time)."""
+    return not env_flag("CLOSEDCHAIN_NO_CACHE")
+
+
+_process_dir: Path | None = None
 
 
 def work_dir() -> Path:
-    """Where compiled code goes: the cache if usable, else a temporary folder."""
+    """Where compiled code goes: the cache if usable, else one temporary folder for this
+    process (removed at exit)."""
+    global _process_dir
     root = cache_dir() if cache_enabled() else None
-    return root if root is not None else Path(tempfile.mkdtemp(prefix="closedchain-"))
+    if root is not None:
+        return root
+    if _process_dir is None or not _process_dir.is_dir():
+        import atexit
+        import shutil
+
+        _process_dir = Path(tempfile.mkdtemp(prefix="closedchain-"))
+        atexit.register(shutil.rmtree, _process_dir, True)
+    return _process_dir
+
+
+def remove_stale_builds(root: Path, age_s: float = 3600.0) -> None:
+    """Remove the temporary build folders of killed builds (``tmp*``, older than
+    ``age_s``) from the cache folder ``root``."""
+    import shutil
+    import time
+
+    now = time.time()
+    try:
+        for entry in root.glob("tmp*"):
+            if entry.is_dir() and now - entry.stat().st_mtime > age_s:
+                shutil.rmtree(entry, ignore_errors=True)
+    except OSError:
+        pass
+
+
+def note(message: str) -> None:
+    """One line to stderr about something closedchain did for the user (a rebuilt cache
+    entry, a fallback)."""
+    import sys
+
+    print(f"closedchain: note: {message}", file=sys.stderr)
 
 
 def source_fingerprint(*modules: str) -> str:
@@ -93,28 +135,51 @@ def write_atomic(path: Path, data: bytes | str) -> None:
         raise
 
 
+_HEADER = "closedchain-cache sha256="
+
+
 def cached_text(name: str, key: str, build: Callable[[], str]) -> tuple[str, bool]:
-    """Return ``(text, hit)`` for the cache entry ``name-key``, building it on a miss."""
+    """Return ``(text, hit)`` for the cache entry ``name-key``, building it on a miss.
+
+    An entry carries the SHA-256 of its text in its first line; one that is truncated,
+    emptied, not text or from another format is built again (with a note), never fatal.
+    """
     root = cache_dir() if cache_enabled() else None
     if root is None:
         return build(), False
     path = root / f"{name}-{key}.txt"
     if path.exists():
-        try:
-            return path.read_text(), True
-        except OSError:
-            pass
+        text = _read_entry(path)
+        if text is not None:
+            return text, True
+        note(f"the cache entry {path} is damaged; it is built again")
     text = build()
     store_text(name, key, text)
     return text, False
 
 
+def _read_entry(path: Path) -> str | None:
+    """The text of a cache entry whose checksum holds, else None."""
+    try:
+        raw = path.read_bytes().decode("utf-8")
+    except (OSError, UnicodeDecodeError):
+        return None
+    head, sep, text = raw.partition("\n")
+    if not sep or not head.startswith(_HEADER):
+        return None
+    if hashlib.sha256(text.encode()).hexdigest() != head[len(_HEADER):].strip():
+        return None
+    return text
+
+
 def store_text(name: str, key: str, text: str) -> None:
-    """Write a cache entry; a cache that cannot be written is not an error."""
+    """Write a cache entry (checksum first line); a cache that cannot be written is not an
+    error."""
     root = cache_dir() if cache_enabled() else None
     if root is None:
         return
+    digest = hashlib.sha256(text.encode()).hexdigest()
     try:
-        write_atomic(root / f"{name}-{key}.txt", text)
+        write_atomic(root / f"{name}-{key}.txt", f"{_HEADER}{digest}\n{text}")
     except OSError:
         pass

@@ -25,7 +25,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from closedchain.cache import work_dir
+from closedchain.cache import env_flag, note, remove_stale_builds, work_dir, write_atomic
 
 _CASADI_FUNCS: dict[str, Any] = {
     "sin": ca.sin,
@@ -68,7 +68,7 @@ def sympy_to_casadi(expr: Any, symbols: Sequence[Any], values: ca.SX) -> ca.SX:
 
 
 def _compiler() -> str | None:
-    if os.environ.get("CLOSEDCHAIN_NO_COMPILE"):
+    if env_flag("CLOSEDCHAIN_NO_COMPILE"):
         return None
     return shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
 
@@ -231,7 +231,7 @@ def _densified(fun: ca.Function) -> ca.Function:
 FLAGS = ("-O2", "-fPIC", "-fno-math-errno", "-shared")
 #: what a library holds besides CasADi's code (the ``<name>_bulk`` loops, the call
 #: counters ``<name>_calls``)
-_LIBRARY_FORMAT = "4"
+_LIBRARY_FORMAT = "5"
 
 
 def compile_library(name: str, functions: Sequence[ca.Function]) -> Path | None:
@@ -249,27 +249,68 @@ def compile_library(name: str, functions: Sequence[ca.Function]) -> Path | None:
     digest = hashlib.sha256(f"{_LIBRARY_FORMAT} {' '.join(FLAGS)}".encode())
     for fun in functions:
         digest.update(fun.name().encode() + b"\0" + fun.serialize().encode())
-    root = work_dir()
-    library = root / f"{name}-{digest.hexdigest()[:24]}.so"
-    if library.exists():
-        return library
-    with tempfile.TemporaryDirectory(dir=root) as tmp:
-        objects = _compile_parallel(cc, functions, Path(tmp))
+
+    def build(folder: Path, out: Path) -> str | None:
+        objects, error = _compile_parallel(cc, functions, folder)
         if objects is None:
-            return None
-        tmp_lib = Path(tmp) / "lib.so"
-        proc = subprocess.run([cc, *FLAGS, "-o", str(tmp_lib), *map(str, objects), "-lm"],
+            return error
+        proc = subprocess.run([cc, *FLAGS, "-o", str(out), *map(str, objects), "-lm"],
                               capture_output=True, text=True)
-        if proc.returncode != 0:
+        return None if proc.returncode == 0 else proc.stderr
+
+    return _cached_library(f"{name}-{digest.hexdigest()[:24]}.so", build)
+
+
+_warned_compile = False
+
+
+def _cached_library(filename: str, build: Any) -> Path | None:
+    """The library ``filename`` in the cache, built by ``build(folder, out)`` where it is
+    missing or damaged.
+
+    Each library has its SHA-256 beside it (``.sha256``, written after the library, both
+    atomically); one whose bytes do not match (truncated, emptied, overwritten) is built
+    again, with a note.  A failed build returns None, with a note once per process (the
+    functions then run in CasADi's virtual machine, about ten times slower).
+    """
+    global _warned_compile
+    root = work_dir()
+    library = root / filename
+    check = library.with_name(library.name + ".sha256")
+    if library.exists():
+        if _digest_ok(library, check):
+            return library
+        note(f"the compiled library {library} is damaged; it is compiled again")
+    remove_stale_builds(root)
+    with tempfile.TemporaryDirectory(dir=root) as tmp:
+        out = Path(tmp) / "lib.so"
+        error = build(Path(tmp), out)
+        if error is not None or not out.exists():
+            if not _warned_compile:
+                _warned_compile = True
+                first = next((ln for ln in (error or "").splitlines() if ln.strip()), "")
+                note(f"C compilation failed ({first.strip()[:200] or 'no output'}); the "
+                     "functions run in CasADi's virtual machine (about 10x slower)")
             return None
-        os.replace(tmp_lib, library)
+        digest = hashlib.sha256(out.read_bytes()).hexdigest()
+        os.replace(out, library)
+        write_atomic(check, digest + "\n")
     return library
 
 
+def _digest_ok(library: Path, check: Path) -> bool:
+    try:
+        want = check.read_text().strip()
+        return bool(want) and hashlib.sha256(library.read_bytes()).hexdigest() == want
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
 def _compile_parallel(cc: str, functions: Sequence[ca.Function], folder: Path
-                      ) -> list[Path] | None:
+                      ) -> tuple[list[Path] | None, str]:
     """One C file per function (CasADi's code and its ``_bulk`` loop), compiled to object
-    files by concurrent compiler runs (the machine's cores), for one link."""
+    files by concurrent compiler runs (the machine's cores), for one link; the object
+    files, or None and the compiler's message."""
     jobs, objects = [], []
     for i, fun in enumerate(functions):
         gen = ca.CodeGenerator(f"f{i}.c", {"with_header": False})
@@ -281,15 +322,21 @@ def _compile_parallel(cc: str, functions: Sequence[ca.Function], folder: Path
         jobs.append([cc, *FLAGS[:-1], "-c", "-o", str(objects[-1]), str(cfile)])
     width = max(1, min(len(jobs), os.cpu_count() or 1))
     running: list[subprocess.Popen] = []
-    ok = True
+    errors: list[str] = []
+
+    def finish(proc: subprocess.Popen) -> None:
+        _, err = proc.communicate()
+        if proc.returncode != 0:
+            errors.append(err or f"exit status {proc.returncode}")
+
     for cmd in jobs:
         while len(running) >= width:
-            ok &= running.pop(0).wait() == 0
+            finish(running.pop(0))
         running.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
-                                        stderr=subprocess.DEVNULL))
+                                        stderr=subprocess.PIPE, text=True))
     for proc in running:
-        ok &= proc.wait() == 0
-    return objects if ok else None
+        finish(proc)
+    return (None, errors[0]) if errors else (objects, "")
 
 
 def _eval_signature(name: str) -> str:
@@ -333,20 +380,17 @@ def sink_library(n: int) -> Path | None:
     name = f"cc_sink{n}"
     x, k = ca.SX.sym("x", n), ca.SX.sym("k")
     template = ca.Function(name, [x, k], [0 * k + 0 * ca.sum1(x)])
-    root = work_dir()
     digest = hashlib.sha256(f"sink {_LIBRARY_FORMAT} {template.serialize()}".encode())
-    library = root / f"{name}-{digest.hexdigest()[:24]}.so"
-    if library.exists():
-        return library
-    with tempfile.TemporaryDirectory(dir=root) as tmp:
+
+    def build(folder: Path, out: Path) -> str | None:
         gen = ca.CodeGenerator("sink.c", {"with_header": False})
         gen.add(template)
-        gen.generate(tmp + os.sep)
-        cfile = Path(tmp) / "sink.c"
+        gen.generate(str(folder) + os.sep)
+        cfile = folder / "sink.c"
         source = cfile.read_text()
         sig = _eval_signature(name)
         if sig not in source:
-            return None
+            return "CasADi's generated code has another signature"
         source = source.replace(sig, sig.replace("CASADI_SYMBOL_EXPORT int " + name,
                                                  f"static int {name}_template"))
         source += f"""
@@ -362,13 +406,11 @@ CASADI_SYMBOL_EXPORT void {name}_set(casadi_real* base) {{ {name}_base = base; }
 }}
 """
         cfile.write_text(source)
-        tmp_lib = Path(tmp) / "lib.so"
-        proc = subprocess.run([cc, *FLAGS, "-o", str(tmp_lib), str(cfile), "-lm"],
+        proc = subprocess.run([cc, *FLAGS, "-o", str(out), str(cfile), "-lm"],
                               capture_output=True, text=True)
-        if proc.returncode != 0:
-            return None
-        os.replace(tmp_lib, library)
-    return library
+        return None if proc.returncode == 0 else proc.stderr
+
+    return _cached_library(f"{name}-{digest.hexdigest()[:24]}.so", build)
 
 
 def _bulk_source(fun: ca.Function) -> str:

@@ -119,12 +119,12 @@ def simulate_mechanism_command(args: argparse.Namespace) -> int:
                                       progress=progress, **kw, **solver)
     except SimulationError as exc:
         if exc.partial is not None:
-            _write(exc.partial, out)
+            _write(exc.partial, out, getattr(args, "file_format", "csv"))
             raise SimulationError(f"{exc} -- partial results up to t = "
                                   f"{exc.partial.t[-1] if exc.partial.t.size else 0:.6g} s "
                                   f"written to {out}/", t=exc.t) from None
         raise
-    paths = _write(traj, out)
+    paths = _write(traj, out, getattr(args, "file_format", "csv"))
     s = traj.summary()
     resid = s["max_constraint_residual"]
     print(f"{traj.mechanism.name}: {s['n_samples']} samples to t = {s['t_end']:.4g} s, "
@@ -144,9 +144,9 @@ def simulate_mechanism_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write(traj: Any, out: Path) -> list[Path]:
+def _write(traj: Any, out: Path, fmt: str = "csv") -> list[Path]:
     try:
-        paths = list(traj.save(out).values())
+        paths = list(traj.save(out, fmt).values())
         paths += list(traj.plot(out).values())
     except OSError as exc:
         raise ScenarioError(f"--out {out}: cannot write the results there "

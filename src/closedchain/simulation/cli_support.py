@@ -21,7 +21,7 @@ def _positive_float(text: str) -> float:
 
 
 def add_commands(add: Any) -> None:
-    from closedchain.simulation.core import (
+    from closedchain.simulation.settings import (
         COMPILED_ATOL,
         COMPILED_RTOL,
         DEFAULT_ATOL,
@@ -45,6 +45,8 @@ def add_commands(add: Any) -> None:
         p.add_argument("--dt", type=_positive_float, default=DEFAULT_DT,
                        help=f"output sample period in s (default {DEFAULT_DT:g})")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
+        p.add_argument("--format", choices=("csv", "npz"), default="csv", dest="file_format",
+                       help="trajectory file: csv (default) or npz (binary, for big runs)")
 
     p = add("simulate", "simulate a scenario of the robot (free, torque, paper or a .toml file), "
             "a gallery example (--example) or your own mechanism (--model), and write "
@@ -91,7 +93,7 @@ def _run(args: argparse.Namespace, scenario: str):
                         dt=args.dt, progress=progress), out
     except SimulationError as exc:
         if exc.partial is not None:
-            _save(exc.partial, out)
+            _save(exc.partial, out, getattr(args, "file_format", "csv"))
             raise SimulationError(f"{exc} -- partial results up to t = "
                                   f"{exc.partial.t[-1] if exc.partial.t.size else 0:.6g} s "
                                   f"written to {out}/", t=exc.t) from None
@@ -118,9 +120,9 @@ def _report(result, paths) -> None:
         print(f"  wrote {p}")
 
 
-def _save(result, out: Path) -> list[Path]:
+def _save(result, out: Path, fmt: str = "csv") -> list[Path]:
     try:
-        return list(result.save(out).values())
+        return list(result.save(out, fmt).values())
     except OSError as exc:
         raise ScenarioError(f"--out {out}: cannot write the results there "
                             f"({exc.strerror or exc})") from None
@@ -139,7 +141,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise ScenarioError("--duration applies to --example / --model; a scenario sets its "
                             "duration in its file")
     result, out = _run(args, args.scenario)
-    paths = _save(result, out)
+    paths = _save(result, out, args.file_format)
     if args.plot:
         paths += list(result.plot(out).values())
     _report(result, paths)
@@ -148,7 +150,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     result, out = _run(args, "paper")
-    paths = _save(result, out)
+    paths = _save(result, out, args.file_format)
     paths += list(result.plot(out).values())
     if not args.no_animation:
         from closedchain.animation import animate

@@ -47,9 +47,8 @@ from closedchain.simulation.integrate import (
     singularity_message,
 )
 from closedchain.simulation.segments import Segment
+from closedchain.simulation.settings import COMPILED_METHODS  # noqa: F401 - re-exported
 
-#: the compiled methods: CVODES' Adams-Moulton (functional iteration) and BDF (Newton)
-COMPILED_METHODS = ("CVODES", "CVODES-BDF")
 #: solve_ivp's method for the segments CVODES hands back (failures, near-singularity)
 FALLBACK_METHOD = "DOP853"
 #: most samples one CVODES call produces (longer segments are cut into chunks, which

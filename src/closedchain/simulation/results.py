@@ -10,13 +10,13 @@ import csv
 import io
 import json
 import math
+import os
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from closedchain.cache import write_atomic
 
 
 @dataclass(frozen=True, eq=False)
@@ -215,10 +215,11 @@ class SimulationResult:
                                                                     axis=1)))),
         }
 
-    def save(self, out_dir: str | Path) -> dict[str, Path]:
-        """Write ``trajectory.csv`` and ``summary.json`` into ``out_dir`` (atomically)."""
+    def save(self, out_dir: str | Path, format: str = "csv") -> dict[str, Path]:  # noqa: A002
+        """Write ``trajectory.csv`` (or ``.npz``) and ``summary.json`` into ``out_dir``, as
+        a pair (see :func:`save_run`)."""
         names, data = self.columns()
-        return save_run(out_dir, names, data, self.summary())
+        return save_run(out_dir, names, data, self.summary(), format)
 
     def plot(self, out_dir: str | Path | None = None, **kw: Any) -> dict[str, Any]:
         """The paper's figures (see :mod:`closedchain.plotting`)."""
@@ -227,21 +228,74 @@ class SimulationResult:
         return plot_all(self, out_dir, **kw)
 
 
+#: the trajectory file formats: CSV (the contract) and numpy's npz (big runs: binary,
+#: one named float64 array per column, about 20 times faster to write)
+FORMATS = ("csv", "npz")
+
+
 def save_run(out_dir: str | Path, names: list[str], data: np.ndarray,
-             summary: dict[str, Any]) -> dict[str, Path]:
-    """``trajectory.csv`` (a header row, then one row per sample, every float exact) and
-    ``summary.json`` in ``out_dir``, each written atomically."""
+             summary: dict[str, Any], fmt: str = "csv") -> dict[str, Path]:
+    """``trajectory.csv`` (a header row, then one row per sample, every float exact; or
+    ``trajectory.npz`` with ``fmt="npz"``) and ``summary.json`` in ``out_dir``, written
+    as a pair.
+
+    Both are written in full to temporary files beside their places first; only then
+    are they moved in, the trajectory first and the summary last (each move atomic).
+    A failure before that leaves the previous pair untouched and removes the temporary
+    files.
+    """
+    if fmt not in FORMATS:
+        raise ValueError(f"format={fmt!r}: choose one of {', '.join(FORMATS)}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(names)
-    for row in data:
-        writer.writerow([repr(float(v)) for v in row])
-    paths = {"trajectory": out / "trajectory.csv", "summary": out / "summary.json"}
-    write_atomic(paths["trajectory"], buf.getvalue())
-    write_atomic(paths["summary"], json.dumps(summary, indent=2) + "\n")
+    paths = {"trajectory": out / f"trajectory.{fmt}", "summary": out / "summary.json"}
+    temps: list[Path] = []
+    try:
+        if fmt == "csv":
+            temps.append(_write_temp(paths["trajectory"],
+                                     lambda fh: _write_csv(fh, names, data)))
+        else:
+            temps.append(_write_temp(paths["trajectory"], lambda fh: np.savez(
+                fh, **{nm: np.ascontiguousarray(data[:, i]) for i, nm in enumerate(names)}),
+                binary=True))
+        text = json.dumps(summary, indent=2) + "\n"
+        temps.append(_write_temp(paths["summary"], lambda fh: fh.write(text)))
+        os.replace(temps[0], paths["trajectory"])
+        os.replace(temps[1], paths["summary"])
+    finally:
+        for tmp in temps:
+            if tmp.exists():
+                tmp.unlink()
     return paths
+
+
+def _write_csv(fh: Any, names: list[str], data: np.ndarray) -> None:
+    """The header, then the rows in chunks (``repr`` of every float: the shortest text
+    that reads back to the same double)."""
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(names)
+    fh.write(buf.getvalue())
+    for a in range(0, data.shape[0], 20_000):
+        rows = data[a:a + 20_000].tolist()
+        fh.write("\n".join([",".join(map(repr, row)) for row in rows]))
+        fh.write("\n")
+
+
+def _write_temp(path: Path, write: Any, binary: bool = False) -> Path:
+    """``write(file)`` into a new temporary file beside ``path`` (flushed to disk)."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="")) as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    return Path(tmp)
 
 
 def _finite_or_none(v: float) -> float | None:

@@ -187,12 +187,13 @@ class Trajectory:
             **self.meta,
         }
 
-    def save(self, out_dir: str | Path) -> dict[str, Path]:
-        """Write ``trajectory.csv`` and ``summary.json`` into ``out_dir`` (atomically)."""
+    def save(self, out_dir: str | Path, format: str = "csv") -> dict[str, Path]:  # noqa: A002
+        """Write ``trajectory.csv`` (or ``.npz``) and ``summary.json`` into ``out_dir``, as
+        a pair (:func:`~closedchain.simulation.results.save_run`)."""
         from closedchain.simulation.results import save_run
 
         names, data = self.columns()
-        return save_run(out_dir, names, data, self.summary())
+        return save_run(out_dir, names, data, self.summary(), format)
 
     def plot(self, out_dir: str | Path | None = None, **kw: Any) -> dict[str, Any]:
         """Time histories (and a stick figure where the mechanism declares points)."""
