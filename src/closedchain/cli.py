@@ -241,14 +241,41 @@ def np_linalg_error() -> type[Exception]:
     return np.linalg.LinAlgError
 
 
+EXIT_SIGNAL = {"SIGINT": 130, "SIGTERM": 143}
+
+
+def _on_signal(signum: int, frame: object) -> None:
+    """SIGINT / SIGTERM: stop where the run is (its samples so far are written)."""
+    import signal
+
+    from closedchain.errors import Interrupted
+
+    raise Interrupted(signal.Signals(signum).name)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    from closedchain.errors import InterruptedRun
+
     try:
+        import signal
+
+        signal.signal(signal.SIGTERM, _on_signal)
+        signal.signal(signal.SIGINT, _on_signal)
+    except ValueError:  # not the main thread: keep the caller's handlers
+        pass
+    try:
+        parser = build_parser()
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, or a usage error (already printed)
         return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USER_ERROR
+    except KeyboardInterrupt as exc:
+        print("closedchain: interrupted", file=sys.stderr)
+        return EXIT_SIGNAL.get(getattr(exc, "signal", "SIGINT"), 130)
     try:
         return int(args.func(args) or 0)
+    except InterruptedRun as exc:  # the partial results are written
+        print(f"closedchain: {str(exc).rstrip()}", file=sys.stderr)
+        return EXIT_SIGNAL.get(exc.signal, 130)
     except ClosedChainError as exc:
         msg = str(exc).rstrip()
         print(f"closedchain: error: {msg}", file=sys.stderr)
@@ -263,9 +290,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
         print(f"closedchain: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return EXIT_USER_ERROR
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # outside a run (start-up, writing): nothing half-done
         print("closedchain: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_SIGNAL.get(getattr(exc, "signal", "SIGINT"), 130)
     except Exception as exc:  # noqa: BLE001 - last line of defence: no traceback
         if os.environ.get("CLOSEDCHAIN_DEBUG"):
             raise

@@ -63,3 +63,19 @@ class SimulationError(ClosedChainError, RuntimeError):
         super().__init__(message)
         self.t = t
         self.partial = partial
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM reached the process (``signal`` names it)."""
+
+    def __init__(self, signal: str = "SIGINT") -> None:
+        super().__init__(signal)
+        self.signal = signal
+
+
+class InterruptedRun(SimulationError):
+    """A run stopped by SIGINT or SIGTERM; ``partial`` holds the samples integrated so far."""
+
+    def __init__(self, signal: str, t: float, partial: Any = None) -> None:
+        super().__init__(f"interrupted by {signal} at t = {t:.6g} s", t=t, partial=partial)
+        self.signal = signal

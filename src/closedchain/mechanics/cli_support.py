@@ -120,9 +120,10 @@ def simulate_mechanism_command(args: argparse.Namespace) -> int:
     except SimulationError as exc:
         if exc.partial is not None:
             _write(exc.partial, out, getattr(args, "file_format", "csv"))
-            raise SimulationError(f"{exc} -- partial results up to t = "
-                                  f"{exc.partial.t[-1] if exc.partial.t.size else 0:.6g} s "
-                                  f"written to {out}/", t=exc.t) from None
+            t_end = exc.partial.t[-1] if exc.partial.t.size else 0.0
+            exc.args = (f"{exc} -- partial results up to t = {t_end:.6g} s written to "
+                        f"{out}/",)
+            exc.partial = None
         raise
     paths = _write(traj, out, getattr(args, "file_format", "csv"))
     s = traj.summary()

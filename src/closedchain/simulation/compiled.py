@@ -52,8 +52,8 @@ from closedchain.simulation.settings import COMPILED_METHODS  # noqa: F401 - re-
 #: solve_ivp's method for the segments CVODES hands back (failures, near-singularity)
 FALLBACK_METHOD = "DOP853"
 #: most samples one CVODES call produces (longer segments are cut into chunks, which
-#: bounds the memory of one call and lets the progress bar move)
-CHUNK_SAMPLES = 20_000
+#: bounds the memory of one call, lets the progress bar move and a signal act between)
+CHUNK_SAMPLES = 5_000
 
 
 @dataclass(frozen=True)
@@ -360,6 +360,19 @@ def integrate_compiled(
     messages).  The result's ``segment_of`` gives each sample's segment (its ``theta``).
     """
     res = Integration(integrator=f"{method} (SUNDIALS, compiled right-hand side)")
+    try:
+        return _integrate_segments(cl, segs, x0, drive, drive_at, res, method=method,
+                                   rtol=rtol, atol=atol, max_rhs=max_rhs, progress=progress,
+                                   subject=subject)
+    except KeyboardInterrupt as exc:  # SIGINT / SIGTERM: keep the samples so far
+        res.interrupt(exc)
+        return res
+
+
+def _integrate_segments(cl: ClosedLoop, segs: list[Segment], x0: np.ndarray,
+                        drive: CompiledDrive, drive_at: Callable[[float], np.ndarray],
+                        res: Integration, *, method: str, rtol: float, atol: float,
+                        max_rhs: int, progress: Progress, subject: str) -> Integration:
     x = np.array(x0, float)
     max_steps = int(min(max(max_rhs, 1000), 10**9))  # per output interval (CVODES' count)
     for k, seg in enumerate(segs):
@@ -375,48 +388,61 @@ def integrate_compiled(
         columns: list[np.ndarray] = []
         stop: _Stop | None = None
         x_seg = x
-        for grid in _chunks(seg):
-            t_a = float(grid[0]) if columns else seg.ta
-            rel = grid[grid > t_a] - t_a
-            if not rel.size:
-                continue
-            key = ("cvodes", method, rtol, atol, max_steps, drive_key, rel.tobytes())
-            runner = cl.memo(key, lambda rel=rel: _runner(
-                cl, drive_fn, method, rtol, atol, rel, max_steps), limit=32)
-            tw = time.perf_counter()
-            try:
-                xf, qf, counts = runner(x_seg, np.r_[theta, t_a, health_min], x.size, rel.size)
-            except RuntimeError as exc:
+        try:
+            for grid in _chunks(seg):
+                t_a = float(grid[0]) if columns else seg.ta
+                rel = grid[grid > t_a] - t_a
+                if not rel.size:
+                    continue
+                key = ("cvodes", method, rtol, atol, max_steps, drive_key, rel.tobytes())
+                runner = cl.memo(key, lambda rel=rel: _runner(
+                    cl, drive_fn, method, rtol, atol, rel, max_steps), limit=32)
+                tw = time.perf_counter()
+                try:
+                    xf, qf, counts = runner(x_seg, np.r_[theta, t_a, health_min], x.size, rel.size)
+                except RuntimeError as exc:
+                    res.wall += time.perf_counter() - tw
+                    stop = _Stop(_cvodes_message(exc), t_a)
+                    break
                 res.wall += time.perf_counter() - tw
-                stop = _Stop(_cvodes_message(exc), t_a)
-                break
-            res.wall += time.perf_counter() - tw
-            res.nfev += counts["nfev"]
-            res.njev += counts["njev"]
-            res.nlu += counts["nlu"]
-            res.n_health += counts["n_health"]
-            if qf != 0.0:  # the matrices came near-singular: solve_ivp finds where
-                stop = _Stop("near-singular", t_a)
-                break
-            if not columns and grid[0] <= seg.ta:
-                columns.append(x_seg[:, None])
-            columns.append(xf)
-            x_seg = xf[:, -1].copy()
-            if res.nfev > max_rhs:
-                stop = _Stop("cap", t_a)
-                break
+                res.nfev += counts["nfev"]
+                res.njev += counts["njev"]
+                res.nlu += counts["nlu"]
+                res.n_health += counts["n_health"]
+                if qf != 0.0:  # the matrices came near-singular: solve_ivp finds where
+                    stop = _Stop("near-singular", t_a)
+                    break
+                if not columns and grid[0] <= seg.ta:
+                    columns.append(x_seg[:, None])
+                columns.append(xf)
+                x_seg = xf[:, -1].copy()
+                if res.nfev > max_rhs:
+                    stop = _Stop("cap", t_a)
+                    break
+        except KeyboardInterrupt:  # keep the chunks of this segment done so far
+            _keep(res, seg, columns, kept, theta)
+            raise
         progress.update(seg.tb)
         if stop is not None:  # this segment and the rest: solve_ivp, from the segment start
             return _hand_back(cl, segs[k:], x, drive_at, res, stop, spent, method=method,
                               rtol=rtol, atol=atol, max_rhs=max_rhs, progress=progress,
                               subject=subject)
-        xs = np.hstack(columns) if columns else np.zeros((x.size, 0))
-        res.t.append(seg.t_keep)
-        res.x.append(xs[:, :kept].T)
-        res.segment_index.append(np.full(kept, seg.index))
-        res.thetas[seg.index] = theta
-        x = xs[:, -1].copy()
+        _keep(res, seg, columns, kept, theta)
+        x = columns[-1][:, -1].copy()  # the state at the segment's end
     return res
+
+
+def _keep(res: Integration, seg: Segment, columns: list[np.ndarray], n: int,
+          theta: np.ndarray) -> None:
+    """The first ``n`` samples of ``seg`` from the integrated ``columns``."""
+    xs = np.hstack(columns) if columns else np.zeros((0, 0))
+    n = min(n, xs.shape[1]) if xs.size else 0
+    if not n:
+        return
+    res.t.append(seg.t_keep[:n])
+    res.x.append(xs[:, :n].T)
+    res.segment_index.append(np.full(n, seg.index))
+    res.thetas[seg.index] = theta
 
 
 def _cvodes_message(exc: RuntimeError) -> str:

@@ -311,7 +311,12 @@ def _trajectory(mech: Any, cl: ClosedLoop, integ: Integration, x0: np.ndarray,
     fb = cl.feedback
     cda = fb.cda
     consistent, c0 = start_residual(fb, x0, cl)
+    from closedchain.errors import InterruptedRun
+
+    status = ("ok" if integ.failure is None else
+              "interrupted" if isinstance(integ.failure, InterruptedRun) else "failed")
     settings = {**settings,
+                "status": status,
                 "integrator": integ.integrator,
                 "notes": [*settings.get("notes", ()), *integ.notes],
                 "coupling_poles": [list(pl) for pl in fb.poles],

@@ -86,6 +86,14 @@ class Integration:
     thetas: dict[int, np.ndarray] = field(default_factory=dict)
     n_health: int = 0
 
+    def interrupt(self, exc: BaseException) -> None:
+        """Record SIGINT/SIGTERM as the reason the run stopped (the samples stay)."""
+        from closedchain.errors import InterruptedRun
+
+        signal = getattr(exc, "signal", "SIGINT")
+        t_end = float(self.t[-1][-1]) if self.t and self.t[-1].size else 0.0
+        self.failure = InterruptedRun(signal, t_end)
+
     def samples(self, n_state: int) -> tuple[np.ndarray, np.ndarray]:
         tt = np.concatenate(self.t) if self.t else np.zeros(0)
         xx = np.vstack(self.x) if self.x else np.zeros((0, n_state))
@@ -172,6 +180,39 @@ def integrate(
     ``spent`` evaluations count against ``max_rhs`` already (used before, elsewhere).
     """
     res = Integration(integrator=f"{method} (scipy.integrate.solve_ivp)")
+    segs = [piece for seg in segs for piece in _pieces(seg)]
+    try:
+        _integrate_segments(cl, segs, x0, drive_at, res, method=method, rtol=rtol, atol=atol,
+                            max_rhs=max_rhs, progress=progress, subject=subject, spent=spent)
+    except KeyboardInterrupt as exc:  # SIGINT / SIGTERM: the segments done so far stay
+        res.interrupt(exc)
+    return res
+
+
+#: most samples of one solve_ivp call: a longer segment is integrated in pieces, so that
+#: an interrupted run keeps the pieces done (and memory per call stays bounded)
+PIECE_SAMPLES = 20_000
+
+
+def _pieces(seg: Segment) -> list[Segment]:
+    """``seg`` cut at samples into pieces of at most :data:`PIECE_SAMPLES` samples (the
+    drive is smooth inside a segment, so a cut changes the run by the tolerance only)."""
+    n = seg.t_keep.size
+    if n <= PIECE_SAMPLES:
+        return [seg]
+    out = []
+    for a in range(0, n, PIECE_SAMPLES):
+        b = min(a + PIECE_SAMPLES, n)
+        tb = seg.tb if b == n else float(seg.t_keep[b])
+        out.append(Segment(seg.index, float(seg.t_keep[a]) if a else seg.ta, tb,
+                           seg.t_keep[a:b], seg.last and b == n))
+    return out
+
+
+def _integrate_segments(cl: ClosedLoop, segs: list[Segment], x0: np.ndarray,
+                        drive_at: Callable[[float], np.ndarray], res: Integration, *,
+                        method: str, rtol: float, atol: float, max_rhs: int,
+                        progress: Progress, subject: str, spent: int) -> None:
     count = _Counter(max_rhs, progress)
     count.n = spent
     x = np.array(x0, float)
@@ -217,7 +258,7 @@ def integrate(
             res.failure = failure
             break
         x = sol.y[:, -1].copy()
-    return res
+    return
 
 
 def _up_to(rhs: Any, seg: Segment, x: np.ndarray, t_fail: float, method: str,

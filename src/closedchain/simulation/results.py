@@ -197,7 +197,7 @@ class SimulationResult:
             "n_rhs_evaluations": self.stats.get("n_rhs_evaluations"),
             "max_constraint_residual": _finite_or_none(self.max_constraint_residual),
             "energy_drift_rel": self.energy_drift_rel,
-            "status": "failed" if self.error else "ok",
+            "status": self.settings.get("status") or ("failed" if self.error else "ok"),
             "error": self.error,
             "version": self.meta.get("version"),
             "scenario": self.meta.get("scenario"),
@@ -241,7 +241,7 @@ def save_run(out_dir: str | Path, names: list[str], data: np.ndarray,
 
     Both are written in full to temporary files beside their places first; only then
     are they moved in, the trajectory first and the summary last (each move atomic).
-    A failure before that leaves the previous pair untouched and removes the temporary
+    A failure at any point leaves the previous pair as it was and removes the temporary
     files.
     """
     if fmt not in FORMATS:
@@ -260,13 +260,32 @@ def save_run(out_dir: str | Path, names: list[str], data: np.ndarray,
                 binary=True))
         text = json.dumps(summary, indent=2) + "\n"
         temps.append(_write_temp(paths["summary"], lambda fh: fh.write(text)))
-        os.replace(temps[0], paths["trajectory"])
-        os.replace(temps[1], paths["summary"])
+        _move_pair(temps[0], paths["trajectory"], temps[1], paths["summary"])
     finally:
         for tmp in temps:
             if tmp.exists():
                 tmp.unlink()
     return paths
+
+
+def _move_pair(traj_tmp: Path, traj: Path, summ_tmp: Path, summ: Path) -> None:
+    """Move both files in; where the second move fails, the previous trajectory is put
+    back (it was kept aside), so the old pair stays as it was."""
+    backup = None
+    if traj.exists():
+        backup = traj.with_name(f".{traj.name}.{os.getpid()}.previous")
+        os.replace(traj, backup)
+    try:
+        os.replace(traj_tmp, traj)
+        os.replace(summ_tmp, summ)
+    except BaseException:
+        if backup is not None:
+            os.replace(backup, traj)
+        elif traj.exists():
+            traj.unlink()
+        raise
+    if backup is not None:
+        backup.unlink()
 
 
 def _write_csv(fh: Any, names: list[str], data: np.ndarray) -> None:

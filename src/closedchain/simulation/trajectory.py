@@ -165,7 +165,7 @@ class Trajectory:
             "n_rhs_evaluations": self.stats.get("n_rhs_evaluations"),
             "max_constraint_residual": _finite_or_none(self.max_constraint_residual),
             "energy_drift_rel": self.energy_drift_rel,
-            "status": "failed" if self.error else "ok",
+            "status": self.settings.get("status") or ("failed" if self.error else "ok"),
             "error": self.error,
             "version": __version__,
             "mechanism": {

@@ -1,0 +1,202 @@
+"""Reliability around the computation (issue 9): the cache, temporary folders, the results
+pair, signals, start-up.
+
+Each test provokes the fault itself (a damaged cache file, a blocked summary, a signal
+delivered to the process) and checks what the user is left with.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import closedchain as cc
+from closedchain.cli import main
+from closedchain.errors import InterruptedRun
+from closedchain.simulation import compiled, loop_cache
+from closedchain.simulation import integrate as integrate_mod
+
+PY = sys.executable
+
+
+def _cli(args: list[str], env: dict[str, str], cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([PY, "-m", "closedchain.cli", *args], env=env, cwd=cwd,
+                          capture_output=True, text=True, timeout=300)
+
+
+def _env(**extra: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CLOSEDCHAIN_")}
+    src = str(Path(cc.__file__).resolve().parents[1])
+    env["PYTHONPATH"] = src + os.pathsep + env.get("PYTHONPATH", "")
+    env.update(extra)
+    return env
+
+
+# --------------------------------------------------------------------------- cache
+@pytest.mark.parametrize("damage", ["truncate", "empty"])
+def test_a_damaged_cache_is_rebuilt_with_a_note(tmp_path, damage):
+    """Every file of a filled cache truncated to half (or emptied): the next run in a
+    fresh process rebuilds what it needs, says so, and gives the same trajectory."""
+    cache = tmp_path / "cache"
+    env = _env(CLOSEDCHAIN_CACHE=str(cache))
+    first = _cli(["simulate", "torque", "--out", "a", "--dt", "0.01"], env, tmp_path)
+    assert first.returncode == 0, first.stderr
+    files = [p for p in cache.iterdir() if p.is_file()]
+    assert any(p.suffix == ".so" for p in files) and any(p.suffix == ".txt" for p in files)
+    for p in files:
+        data = p.read_bytes()
+        p.write_bytes(data[: len(data) // 2] if damage == "truncate" else b"")
+    again = _cli(["simulate", "torque", "--out", "b", "--dt", "0.01"], env, tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert "damaged" in again.stderr and "Traceback" not in again.stderr
+    a = np.loadtxt(tmp_path / "a" / "trajectory.csv", delimiter=",", skiprows=1)
+    b = np.loadtxt(tmp_path / "b" / "trajectory.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_no_cache_is_a_boolean_and_no_temporary_folder_is_left(tmp_path):
+    cache, tmp = tmp_path / "cache", tmp_path / "tmp"
+    tmp.mkdir()
+    env = _env(CLOSEDCHAIN_CACHE=str(cache), CLOSEDCHAIN_NO_CACHE="0", TMPDIR=str(tmp))
+    assert _cli(["simulate", "torque", "--out", "a", "--dt", "0.1"], env, tmp_path
+                ).returncode == 0
+    assert any(cache.glob("cc_loop-*.so"))  # "0" means: the cache is on
+    env = _env(CLOSEDCHAIN_CACHE=str(tmp_path / "unused"), CLOSEDCHAIN_NO_CACHE="1",
+               TMPDIR=str(tmp))
+    done = _cli(["simulate", "torque", "--out", "b", "--dt", "0.1"], env, tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert not (tmp_path / "unused").exists() or not any((tmp_path / "unused").iterdir())
+    assert not list(tmp.iterdir())  # the process's build folder went with it
+
+
+def test_a_failed_compilation_says_so_once(monkeypatch, capsys):
+    from closedchain.descriptor import compile as comp
+
+    monkeypatch.setenv("CC", "false")  # a "compiler" that always fails
+    monkeypatch.setattr(comp, "_warned_compile", False)
+    monkeypatch.setattr(comp.shutil, "which", lambda name: "/bin/false")
+    import casadi as ca
+
+    x = ca.SX.sym("x")
+    fn = comp.compile_function(ca.Function("cc_test_fail_once", [x], [x * 3.0]))
+    assert isinstance(fn, comp.VMFunction) and fn(2.0)[0][0] == 6.0
+    comp.compile_function(ca.Function("cc_test_fail_twice", [x], [x * 4.0]))
+    err = capsys.readouterr().err
+    assert err.count("C compilation failed") == 1 and "virtual machine" in err
+
+
+# --------------------------------------------------------------------------- results
+def test_a_failed_summary_leaves_the_previous_pair_untouched(tmp_path):
+    res = cc.simulate("torque", dt=0.05)
+    res.save(tmp_path)
+    before = (tmp_path / "trajectory.csv").read_bytes()
+    (tmp_path / "summary.json").unlink()
+    (tmp_path / "summary.json").mkdir()  # cannot be replaced by a file
+    other = cc.simulate("free", dt=0.05)
+    with pytest.raises(OSError):
+        other.save(tmp_path)
+    assert (tmp_path / "trajectory.csv").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json", "trajectory.csv"]
+
+
+def test_npz_holds_the_same_columns_as_the_csv(tmp_path):
+    res = cc.simulate("paper", dt=0.01)
+    res.save(tmp_path / "c")
+    res.save(tmp_path / "n", "npz")
+    names, data = res.columns()
+    csv = np.loadtxt(tmp_path / "c" / "trajectory.csv", delimiter=",", skiprows=1)
+    npz = np.load(tmp_path / "n" / "trajectory.npz")
+    assert list(npz) == names
+    np.testing.assert_array_equal(np.column_stack([npz[k] for k in names]), csv)
+    np.testing.assert_array_equal(csv, data)  # repr: every float exact
+
+
+# --------------------------------------------------------------------------- signals
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("method", ["CVODES", "DOP853"])
+def test_a_signal_mid_run_writes_the_samples_so_far(tmp_path, monkeypatch, sig, code, method):
+    """The signal is delivered to this process when the run starts the piece after t = 2 s
+    (the CLI's handlers are installed by main): exit 130/143, status "interrupted", the
+    samples up to that piece's start, no temporary file."""
+    scen = tmp_path / "long.toml"
+    scen.write_text('[scenario]\nname = "long"\nduration = 50.0\n'
+                    "[start]\ntcp_velocity = [0.10, 0.05]\n")
+    sent = []
+    if method == "CVODES":
+        real = compiled._Runner.__call__
+
+        def runner(self, x, par, n, m):
+            if par[-2] >= 2.0 and not sent:  # the chunk that starts at t >= 2 s
+                sent.append(float(par[-2]))
+                os.kill(os.getpid(), sig)
+            return real(self, x, par, n, m)
+
+        monkeypatch.setattr(compiled._Runner, "__call__", runner)
+        monkeypatch.setattr(compiled, "CHUNK_SAMPLES", 150)
+    else:
+        monkeypatch.setattr(integrate_mod, "PIECE_SAMPLES", 150)
+        real_ivp = integrate_mod.solve_ivp
+
+        def ivp(fun, span, *a, **kw):
+            if span[0] >= 2.0 and not sent:
+                sent.append(float(span[0]))
+                os.kill(os.getpid(), sig)
+            return real_ivp(fun, span, *a, **kw)
+
+        monkeypatch.setattr(integrate_mod, "solve_ivp", ivp)
+    loop_cache.clear()
+    old = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    try:
+        rc = main(["simulate", str(scen), "--out", str(tmp_path / "o"), "--method", method,
+                   "--dt", "0.01", "--no-progress"])
+    finally:
+        signal.signal(signal.SIGINT, old[0])
+        signal.signal(signal.SIGTERM, old[1])
+    assert sent and rc == code
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and signal.Signals(sig).name in summary["error"]
+    data = np.loadtxt(tmp_path / "o" / "trajectory.csv", delimiter=",", skiprows=1)
+    assert 2.0 <= data[-1, 0] <= sent[0] + 1e-9 and sent[0] - data[-1, 0] < 0.011
+    assert data.shape[0] == summary["n_samples"] and summary["t_end"] == data[-1, 0]
+    np.testing.assert_allclose(data[:, 0], np.arange(data.shape[0]) * 0.01, atol=1e-9)
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["summary.json",
+                                                                  "trajectory.csv"]
+
+
+def test_the_library_gets_an_interrupted_run_with_its_partial_trajectory(monkeypatch):
+    monkeypatch.setattr(compiled, "CHUNK_SAMPLES", 200)
+    real = compiled._Runner.__call__
+
+    def runner(self, x, par, n, m):
+        if par[-2] >= 0.5:
+            raise KeyboardInterrupt
+        return real(self, x, par, n, m)
+
+    monkeypatch.setattr(compiled._Runner, "__call__", runner)
+    with pytest.raises(InterruptedRun) as err:
+        cc.simulate("free")
+    part = err.value.partial
+    assert part.settings["status"] == "interrupted"
+    assert part.summary()["status"] == "interrupted"
+    # the chunks start at 0, 0.199, 0.399, 0.599 s: the last before 0.5 s ends at 0.599 s
+    assert part.t[-1] == pytest.approx(0.599, abs=1e-12)
+    assert part.t.size == 600 and np.all(np.diff(part.t) > 0)
+
+
+# --------------------------------------------------------------------------- start-up
+def test_help_and_version_import_no_numerical_package(tmp_path):
+    code = ("import sys\nfrom closedchain.cli import main\n"
+            "for a in (['--help'], ['--version'], ['simulate', '--help']):\n"
+            "    try:\n        main(a)\n    except SystemExit:\n        pass\n"
+            "heavy = [m for m in ('numpy', 'scipy', 'casadi', 'sympy', 'matplotlib') "
+            "if m in sys.modules]\nprint('HEAVY', heavy)\n")
+    done = subprocess.run([PY, "-c", code], env=_env(), capture_output=True, text=True,
+                          timeout=60, cwd=tmp_path)
+    assert "HEAVY []" in done.stdout, done.stdout + done.stderr
