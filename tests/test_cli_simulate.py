@@ -79,12 +79,15 @@ def test_simulate_with_param_file_two_arms(tmp_path):
         (["simulate", "papr"], "did you mean 'paper'"),
         (["simulate", "paper", "--method", "Euler"], "invalid choice"),
         (["simulate", "paper", "--rtol", "-1"], "positive"),
+        (["simulate", "paper", "--rtol", "-1e-9"], "'-1e-9' must be a positive"),
+        (["simulate", "free", "--dt", "2"], "--dt 2"),
+        (["simulate", "paper", "--out", ""], "--out '': give the name of a folder"),
         (["simulate", "paper", "--dt", "abc"], "not a number"),
         (["simulate", "missing.toml"], "scenario file not found"),
     ],
 )
 def test_bad_cli_input(argv, needle, capsys, tmp_path):
-    code = main([*argv, "--out", str(tmp_path / "o")])
+    code = main(argv if "--out" in argv else [*argv, "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert code == 2
     assert needle in err
@@ -165,7 +168,7 @@ def test_near_singular_stop_keeps_partial_results(tmp_path, capsys, monkeypatch)
     out = tmp_path / "stop"
     code = main(["simulate", "paper", "--out", str(out), "--no-progress"])
     err = capsys.readouterr().err
-    assert code == 2
+    assert code == 3  # a run that had to stop: not the user's input
     assert "near-singular configuration at t = " in err
     assert "condition number" in err and "partial results" in err
     assert "Traceback" not in err

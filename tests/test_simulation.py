@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 from scipy.integrate import cumulative_simpson
 
+import closedchain as cc
 from closedchain.errors import (
     ClosedChainError,
     KinematicsError,
@@ -38,6 +39,7 @@ from closedchain.simulation import core
 from closedchain.simulation.scenario import S1, S2, S3, scenario_from_dict
 from closedchain.simulation.simulate import (
     METHODS,
+    _prepare_run,
     build_closed_loop,
     robot_outputs,
     simulate,
@@ -558,15 +560,25 @@ def test_singular_extra_outputs_are_refused_before_the_run(n_arms, rows):
 
 @pytest.mark.parametrize(
     ("kwargs", "pattern"),
-    [({"method": "Euler"}, r"--method 'Euler'.*RK45"),
-     ({"rtol": 0.0}, r"--rtol"),
-     ({"atol": -1.0}, r"--atol"),
+    [({"method": "Euler"}, r"^method='Euler'.*RK45"),
+     ({"rtol": 0.0}, r"^rtol=0"),
+     ({"atol": -1.0}, r"^atol=-1"),
      ({"rtol": 1e-16}, r"machine epsilon"),
-     ({"dt": 2.0}, r"--dt")],
+     ({"dt": 2.0}, r"^dt=2"),
+     ({"coupling_poles": [1.0, -2.0]}, r"coupling_poles.*negative")],
 )
-def test_bad_solver_settings_are_refused(kwargs, pattern):
-    with pytest.raises(ScenarioError, match=pattern):
-        simulate(dataclasses.replace(S1, duration=1.0), **kwargs)
+def test_bad_solver_settings_are_refused_in_the_librarys_words(kwargs, pattern):
+    """The library names its keywords (the CLI its flags: test_cli_simulate)."""
+    from closedchain.errors import SettingsError
+
+    mech = kwargs.pop("coupling_poles", None)
+    with pytest.raises(SettingsError, match=pattern):
+        if mech is None:
+            simulate(dataclasses.replace(S1, duration=1.0), **kwargs)
+        else:
+            m = cc.robot_mechanism(default_parameters())
+            q0, u0 = m.split(_prepare_run(default_parameters(), S1, 1e-3, True).x0)
+            simulate(m, duration=0.1, q=q0, u=u0, coupling_poles=mech)
 
 
 def test_torques_of_the_wrong_length_are_refused():

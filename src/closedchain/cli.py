@@ -14,10 +14,15 @@ import sys
 from collections.abc import Sequence
 
 from closedchain import __version__
-from closedchain.errors import ClosedChainError
+from closedchain.errors import ClosedChainError, SimulationError
 
 EXIT_USER_ERROR = 2
-EXIT_INTERNAL = 3
+#: a run that had to stop (near-singular configuration, integrator failure, numerical
+#: overflow): the input was valid, the computation could not go on
+EXIT_SIMULATION = 3
+EXIT_INTERNAL = 4
+#: the options that take a number (a value such as ``-1e-9`` must not read as an option)
+_NUMBER_OPTIONS = ("--rtol", "--atol", "--dt", "--duration")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -253,6 +258,34 @@ def _on_signal(signum: int, frame: object) -> None:
     raise Interrupted(signal.Signals(signum).name)
 
 
+def _joined_numbers(argv: Sequence[str]) -> list[str]:
+    """``--rtol -1e-9`` as ``--rtol=-1e-9``: argparse reads ``-1e-9`` as an option, the
+    number's own check then says what is wrong with it."""
+    out: list[str] = []
+    it = iter(argv)
+    for arg in it:
+        if arg in _NUMBER_OPTIONS:
+            nxt = next(it, None)
+            if nxt is None:
+                out.append(arg)
+                break
+            if nxt.startswith("-") and _is_number(nxt):
+                out.append(f"{arg}={nxt}")
+                continue
+            out += [arg, nxt]
+            continue
+        out.append(arg)
+    return out
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from closedchain.errors import InterruptedRun
 
@@ -265,7 +298,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         pass
     try:
         parser = build_parser()
-        args = parser.parse_args(argv)
+        args = parser.parse_args(_joined_numbers(sys.argv[1:] if argv is None else argv))
     except SystemExit as exc:  # --help, --version, or a usage error (already printed)
         return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USER_ERROR
     except KeyboardInterrupt as exc:
@@ -276,6 +309,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InterruptedRun as exc:  # the partial results are written
         print(f"closedchain: {str(exc).rstrip()}", file=sys.stderr)
         return EXIT_SIGNAL.get(exc.signal, 130)
+    except SimulationError as exc:
+        print(f"closedchain: error: {str(exc).rstrip()}", file=sys.stderr)
+        return EXIT_SIMULATION
     except ClosedChainError as exc:
         msg = str(exc).rstrip()
         print(f"closedchain: error: {msg}", file=sys.stderr)
@@ -283,7 +319,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ArithmeticError, np_linalg_error()) as exc:  # overflow, singular matrices
         print(f"closedchain: error: numerical failure ({type(exc).__name__}: {exc}); are "
               "the parameters in SI units and of a sensible size?", file=sys.stderr)
-        return EXIT_USER_ERROR
+        return EXIT_SIMULATION
     except BrokenPipeError:  # before OSError: `closedchain model | head` is not an error
         return 0
     except OSError as exc:  # unwritable output folder, full disk, ...

@@ -23,6 +23,11 @@ class ScenarioError(ClosedChainError, ValueError):
     """An invalid scenario file or scenario value (names file and key)."""
 
 
+class SettingsError(ScenarioError):
+    """Bad run settings (poles, integrator settings, the start state) given to the library
+    or the CLI; the message uses the caller's words (``rtol=`` or ``--rtol``)."""
+
+
 class ModelError(ClosedChainError, ValueError):
     """A model that cannot be built or used as asked (e.g. an unreachable point)."""
 

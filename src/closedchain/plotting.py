@@ -20,17 +20,33 @@ from typing import Any
 import numpy as np
 
 
-def _plt():
-    import matplotlib
+class _Figures:
+    """The three pyplot calls the figures use, on plain :class:`~matplotlib.figure.Figure`
+    objects with an Agg canvas: no pyplot, no backend switch, no global figure list (the
+    caller's matplotlib state stays as it was)."""
 
-    if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
-        try:
-            matplotlib.use("Agg")
-        except Exception:  # noqa: BLE001 - keep whatever backend works
-            pass
-    import matplotlib.pyplot as plt
+    @staticmethod
+    def subplots(*args: Any, figsize: Any = None, **kw: Any) -> tuple[Any, Any]:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
 
-    return plt
+        fig = Figure(figsize=figsize)
+        FigureCanvasAgg(fig)
+        return fig, fig.subplots(*args, **kw)
+
+    @staticmethod
+    def get_cmap(name: str) -> Any:
+        import matplotlib
+
+        return matplotlib.colormaps[name]
+
+    @staticmethod
+    def close(fig: Any) -> None:  # nothing to release: no pyplot registry
+        return None
+
+
+def _plt() -> type[_Figures]:
+    return _Figures
 
 
 def draw_robot(ax: Any, params: Any, q: np.ndarray, *, color: str = "C0", alpha: float = 1.0,

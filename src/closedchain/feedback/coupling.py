@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from closedchain.cda.algorithm import ConstraintDynamicsResult, _fmt_point, _rank
-from closedchain.errors import RankConditionError
+from closedchain.errors import RankConditionError, SettingsError
 
 
 def characteristic_coefficients(poles: Sequence[float]) -> np.ndarray:
@@ -41,16 +41,31 @@ def characteristic_coefficients(poles: Sequence[float]) -> np.ndarray:
 
 def expand_poles(poles: Sequence[float], order: int, what: str = "coupling") -> tuple[float, ...]:
     """``order`` poles from a user's list: one value repeated, or exactly ``order`` values."""
-    poles = tuple(float(p) for p in poles)
+    poles = check_poles(poles, f"{what}_poles")
     if len(poles) == order:
         return poles
     if len(set(poles)) == 1:
         return (poles[0],) * order
-    raise RankConditionError(
-        f"controller.{what}_poles = {list(poles)} does not fit a chain of order {order}: "
-        f"give one value (used for all), {order} values (one per level) or one per level of "
-        "every chain, in the parameter or scenario file"
+    raise SettingsError(
+        f"{what}_poles = {list(poles)} does not fit a chain of order {order}: give one "
+        f"value (used for all), {order} values (one per level) or one per level of every "
+        "chain"
     )
+
+
+def check_poles(poles: Any, name: str) -> tuple[float, ...]:
+    """Poles as floats: a non-empty sequence of finite negative numbers (stable), else a
+    :class:`SettingsError` naming ``name``."""
+    import math
+
+    try:
+        values = tuple(float(p) for p in poles)
+    except (TypeError, ValueError):
+        raise SettingsError(f"{name} = {poles!r}: give a list of negative numbers") from None
+    if not values or not all(math.isfinite(p) and p < 0 for p in values):
+        raise SettingsError(f"{name} = {list(values)}: every pole must be a finite negative "
+                            "number (the residuals must decay)")
+    return values
 
 
 def _split_poles(poles: Sequence[float], orders: Sequence[int], what: str) -> list[tuple]:

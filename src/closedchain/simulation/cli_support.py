@@ -85,12 +85,14 @@ def _run(args: argparse.Namespace, scenario: str):
 
     params = _params(args.params)
     progress = not args.no_progress and sys.stderr.isatty()
+    if not str(args.out).strip():
+        raise ScenarioError("--out '': give the name of a folder for the results")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ScenarioError(f"--out {out}: exists and is not a folder")
     try:
         return simulate(scenario, params, method=args.method, rtol=args.rtol, atol=args.atol,
-                        dt=args.dt, progress=progress), out
+                        dt=args.dt, progress=progress, _cli=True), out
     except SimulationError as exc:
         if exc.partial is not None:
             _save(exc.partial, out, getattr(args, "file_format", "csv"))

@@ -21,8 +21,8 @@ import casadi as ca
 import numpy as np
 
 from closedchain.cda.algorithm import ConstraintDynamicsResult, constraint_dynamics
-from closedchain.errors import ModelError, RankConditionError, ScenarioError
-from closedchain.feedback.coupling import CouplingFeedback, coupling_feedback
+from closedchain.errors import ModelError, RankConditionError, ScenarioError, SettingsError
+from closedchain.feedback.coupling import CouplingFeedback, check_poles, coupling_feedback
 from closedchain.feedback.tracking import Tracking, tracking_law
 from closedchain.simulation import segments as seg_mod
 from closedchain.simulation.closed_loop import ClosedLoop, build_closed_loop_of
@@ -64,20 +64,20 @@ def default_tolerances(method: str, rtol: float | None = None, atol: float | Non
 
 def check_settings(method: str, rtol: float, atol: float, dt: float, duration: float, *,
                    cli: bool = True) -> None:
-    """The integrator settings, refused with a message in the caller's words."""
+    """The integrator settings, refused (:class:`SettingsError`) in the caller's words."""
     name = (lambda k: f"--{k}") if cli else (lambda k: f"{k}=")
     if method not in METHODS:
-        raise ScenarioError(f"{name('method')}{'' if not cli else ' '}{method!r}: choose one "
+        raise SettingsError(f"{name('method')}{'' if not cli else ' '}{method!r}: choose one "
                             f"of {', '.join(METHODS)}")
     for key, v in (("rtol", rtol), ("atol", atol)):
         if not (isinstance(v, int | float) and math.isfinite(v) and 0 < v < 1):
-            raise ScenarioError(f"{name(key)}{'' if not cli else ' '}{v!r}: must be a number "
+            raise SettingsError(f"{name(key)}{'' if not cli else ' '}{v!r}: must be a number "
                                 "in (0, 1)")
     if rtol < 100 * np.finfo(float).eps:
-        raise ScenarioError(f"{name('rtol')}{'' if not cli else ' '}{rtol:g}: below 100 "
+        raise SettingsError(f"{name('rtol')}{'' if not cli else ' '}{rtol:g}: below 100 "
                             "machine epsilons, the integrator cannot reach it")
     if not (isinstance(dt, int | float) and math.isfinite(dt) and 0 < dt <= duration):
-        raise ScenarioError(f"{name('dt')}{'' if not cli else ' '}{dt!r}: must be in "
+        raise SettingsError(f"{name('dt')}{'' if not cli else ' '}{dt!r}: must be in "
                             f"(0, duration = {duration:g} s]")
 
 
@@ -242,8 +242,8 @@ def simulate_mechanism(
     t_b = time.perf_counter()
     reused = False
     if closed_loop is None:
-        poles = DEFAULT_COUPLING_POLES if coupling_poles is None else tuple(
-            float(v) for v in coupling_poles)
+        poles = DEFAULT_COUPLING_POLES if coupling_poles is None else check_poles(
+            coupling_poles, "coupling_poles")
         jac = method in IMPLICIT_METHODS
         key = ("mechanism", id(mech), x0.tobytes(), _controller_key(controller), poles, jac)
         cl, reused = cached_closed_loop(key, lambda: build_closed_loop_for(

@@ -50,6 +50,46 @@ from typing import Any
 from closedchain.errors import ScenarioError
 
 
+class FrozenMapping(Mapping[str, Any]):
+    """A read-only, hashable mapping (a path segment of a scenario: ``{"line": 0.06}``)."""
+
+    def __init__(self, items: Mapping[str, Any]) -> None:
+        self._items = dict(items)
+        self._key = tuple(sorted((str(k), _frozen(v)) for k, v in self._items.items()))
+
+    def __getitem__(self, key: str) -> Any:
+        return self._items[key]
+
+    def __iter__(self) -> Any:
+        return iter(self._items)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __hash__(self) -> int:
+        return hash(self._key)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Mapping) and dict(self) == dict(other)
+
+    def __repr__(self) -> str:
+        return repr(self._items)
+
+
+def _frozen(value: Any) -> Any:
+    """Lists to tuples and mappings to FrozenMapping, all the way down."""
+    if isinstance(value, Mapping):
+        return value if isinstance(value, FrozenMapping) else FrozenMapping(value)
+    if isinstance(value, list | tuple):
+        return tuple(_frozen(v) for v in value)
+    return value
+
+
+def _finite_number(value: Any) -> bool:
+    return (isinstance(value, int | float) and not isinstance(value, bool)
+            and math.isfinite(value))
+
+
 @dataclass(frozen=True)
 class Start:
     """Start state: TCP offset from home plus angle offsets, or explicit ``q, dq``."""
@@ -72,6 +112,30 @@ class ControllerSpec:
     coupling_poles: tuple[float, ...] | None = None
     extra_outputs: tuple[tuple[float, ...], ...] | None = None
 
+    def __post_init__(self) -> None:
+        """Frozen all the way down (a built-in scenario cannot be changed by a caller) and
+        checked where it is built in Python, naming the field."""
+        for name in ("path", "timing", "prestress", "tracking_poles", "coupling_poles",
+                     "extra_outputs"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+        if not all(isinstance(seg, Mapping) for seg in self.path):
+            raise ScenarioError("ControllerSpec.path: give one mapping per segment, e.g. "
+                                '{"line": 0.06} or {"arc": 0.04, "angle_deg": 90}')
+        if len(self.timing) != 2 or not all(_finite_number(v) for v in self.timing) \
+                or self.timing[1] <= 0:
+            raise ScenarioError(f"ControllerSpec.timing {self.timing!r}: give (start, "
+                                "duration) in s, duration > 0")
+        for step in self.prestress:
+            if len(step) != 2 or not all(_finite_number(v) for v in step):
+                raise ScenarioError(f"ControllerSpec.prestress {self.prestress!r}: give "
+                                    "(t, value) pairs of numbers")
+        for name in ("tracking_poles", "coupling_poles"):
+            poles = getattr(self, name)
+            if poles is not None and not (poles and all(_finite_number(v) and v < 0
+                                                        for v in poles)):
+                raise ScenarioError(f"ControllerSpec.{name} {poles!r}: give negative "
+                                    "numbers")
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -84,6 +148,20 @@ class Scenario:
     controller: ControllerSpec | None = None
     description: str = ""
     source: str | None = None
+
+    def __post_init__(self) -> None:
+        """Checked where it is built in Python (a file is checked with its own names)."""
+        if not _finite_number(self.duration) or self.duration <= 0:
+            raise ScenarioError(f"Scenario {self.name!r}: duration={self.duration!r} must be "
+                                "a positive number of seconds")
+        if self.torques is not None:
+            object.__setattr__(self, "torques", _frozen(self.torques))
+            if not all(_finite_number(v) for v in self.torques):
+                raise ScenarioError(f"Scenario {self.name!r}: torques={self.torques!r} must "
+                                    "be finite numbers (N m)")
+        if self.torques is not None and self.controller is not None:
+            raise ScenarioError(f"Scenario {self.name!r}: give torques or a controller, not "
+                                "both")
 
 
 S1 = Scenario(

@@ -328,6 +328,7 @@ def simulate(
     progress: bool = False,
     closed_loop: ClosedLoop | None = None,
     max_rhs_evaluations: int | None = None,
+    _cli: bool = False,
 ) -> SimulationResult | Trajectory:
     """Simulate on the attractive manifold (paper eq. 25, §3.5, §4).
 
@@ -394,7 +395,7 @@ def simulate(
         return _simulate_robot(target, params, method=method, rtol=rtol, atol=atol, dt=dt,
                                prestress=prestress, progress=progress,
                                closed_loop=closed_loop,
-                               max_rhs_evaluations=max_rhs_evaluations)
+                               max_rhs_evaluations=max_rhs_evaluations, cli=_cli)
     raise ScenarioError(f"simulate: the first argument must be a Mechanism, a Scenario or a "
                         f"scenario name, got {type(target).__name__}")
 
@@ -411,12 +412,13 @@ def _simulate_robot(
     progress: bool,
     closed_loop: ClosedLoop | None,
     max_rhs_evaluations: int | None,
+    cli: bool = False,
 ) -> SimulationResult:
     params = params or default_parameters()
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
     if method in METHODS:
         rtol, atol = core.default_tolerances(method, rtol, atol)
-    core.check_settings(method, rtol, atol, dt, sc.duration)
+    core.check_settings(method, rtol, atol, dt, sc.duration, cli=cli)
     n = params.n_arms
     ctrl = sc.controller
     src = sc.source or f"built-in scenario '{sc.name}'"
