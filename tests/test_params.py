@@ -191,7 +191,7 @@ def awkward(n: int) -> RobotParameters:
             base=(a.base[0] + (0.1 + 0.2) * 1e-3, a.base[1] - 1 / 3 * 1e-3 * (i + 1)),
             lengths=(0.25 + 1 / 3 * 1e-7, 0.35 - (0.1 + 0.2) * 1e-9),
             masses=(1 / 3, 0.1 + 0.2),
-            inertias=(1e-300, 2 / 3 * 1e-5),
+            inertias=(3e-12, 2 / 3 * 1e-5),  # an exponent (and within the magnitude range)
             elbow=1 if i % 2 == 0 else -1,
         )
         for i, a in enumerate(base.arms)
@@ -240,7 +240,7 @@ def test_dumps_is_the_saved_text(tmp_path: Path) -> None:
     save_parameters(p, tmp_path / "a.toml")
     assert (tmp_path / "a.toml").read_text(encoding="utf-8") == dumps_parameters(p)
     assert "0.30000000000000004" in dumps_parameters(p)
-    assert "1e-300" in dumps_parameters(p)
+    assert "3e-12" in dumps_parameters(p)
 
 
 # --------------------------------------------------------------------------- atomic save

@@ -200,3 +200,66 @@ def test_help_and_version_import_no_numerical_package(tmp_path):
     done = subprocess.run([PY, "-c", code], env=_env(), capture_output=True, text=True,
                           timeout=60, cwd=tmp_path)
     assert "HEAVY []" in done.stdout, done.stdout + done.stderr
+
+
+# --------------------------------------------------------------------------- bad values
+def test_input_files_are_read_with_a_bound(tmp_path, capsys):
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"#" * (2 << 20))
+    for argv, needle in ((["simulate", "paper", "--params", "/dev/zero"], "not a regular file"),
+                         (["simulate", "/dev/zero"], "not a regular file"),
+                         (["simulate", str(big)], "too big for a scenario file")):
+        assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert needle in err and "Traceback" not in err
+
+
+def test_tiny_masses_are_refused_naming_the_key(tmp_path, capsys):
+    from closedchain.params import dumps_parameters
+
+    text = dumps_parameters(cc.default_parameters()).replace("    0.6,\n", "    1e-300,\n", 1)
+    (tmp_path / "p.toml").write_text(text)
+    assert main(["simulate", "free", "--params", str(tmp_path / "p.toml"),
+                 "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "robot.arms[1].masses" in err and "1e-300" in err and "Traceback" not in err
+
+
+def test_a_run_bigger_than_the_memory_is_refused_before_integrating(monkeypatch):
+    from closedchain.errors import SettingsError
+    from closedchain.simulation import core
+
+    monkeypatch.setattr(core, "available_memory", lambda: 50_000_000)  # 50 MB
+    with pytest.raises(SettingsError, match=r"need about 0.1 GB.*increase dt"):
+        mech = cc.robot_mechanism(cc.default_parameters())
+        cc.simulate(mech, duration=100.0, q=np.zeros(6), dt=1e-3)
+
+
+def test_a_closed_loop_for_another_run_is_refused():
+    from closedchain.errors import SettingsError
+    from closedchain.simulation.simulate import build_closed_loop
+
+    cl = build_closed_loop(cc.default_parameters())
+    with pytest.raises(SettingsError, match="without the TCP controller"):
+        cc.simulate("paper", closed_loop=cl)
+    with pytest.raises(SettingsError, match="other robot parameters"):
+        cc.simulate("free", cc.default_parameters(4), closed_loop=cl)
+    assert cc.simulate("free", closed_loop=cl, dt=0.1).t.size == 11
+
+
+def test_builtin_scenarios_cannot_be_changed_by_a_caller():
+    from closedchain.simulation.scenario import S3, get_scenario
+
+    with pytest.raises(TypeError):
+        S3.controller.path[0]["line"] = 0.5
+    assert get_scenario("paper").controller.path[0]["line"] == 0.06
+
+
+def test_plotting_leaves_the_callers_backend(tmp_path):
+    code = ("import matplotlib\nmatplotlib.use('svg')\nimport closedchain as cc\n"
+            f"cc.simulate('paper', dt=0.02).plot({str(tmp_path)!r})\n"
+            "print('BACKEND', matplotlib.get_backend())\n")
+    done = subprocess.run([PY, "-c", code], env=_env(), capture_output=True, text=True,
+                          timeout=120)
+    assert "BACKEND svg" in done.stdout, done.stderr
+    assert (tmp_path / "fig3_robot.png").stat().st_size > 1000

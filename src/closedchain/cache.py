@@ -90,6 +90,28 @@ def remove_stale_builds(root: Path, age_s: float = 3600.0) -> None:
         pass
 
 
+#: the largest input file (parameter or scenario file) read: 1 MiB
+MAX_INPUT_BYTES = 1 << 20
+
+
+def read_input(path: str | os.PathLike, what: str) -> bytes:
+    """The bytes of a user's input file, at most :data:`MAX_INPUT_BYTES`.
+
+    Raises OSError for a missing or unreadable file and ValueError (naming the file and
+    ``what`` it should be) for one that is not a regular file or is too big: reading
+    ``/dev/zero`` or a huge file must end with a message, not a full memory.
+    """
+    p = Path(path)
+    if p.exists() and not p.is_file() and not p.is_dir():
+        raise ValueError(f"{p}: not a regular file (a {what} is a small text file)")
+    with open(p, "rb") as fh:
+        data = fh.read(MAX_INPUT_BYTES + 1)
+    if len(data) > MAX_INPUT_BYTES:
+        raise ValueError(f"{p}: more than {MAX_INPUT_BYTES // 1024} KiB, too big for a "
+                         f"{what}")
+    return data
+
+
 def note(message: str) -> None:
     """One line to stderr about something closedchain did for the user (a rebuilt cache
     entry, a fallback)."""

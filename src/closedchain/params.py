@@ -78,6 +78,9 @@ _RULES = {
 }
 
 _ORDINALS = ("first", "second")
+#: every number of a parameter file is 0 (where 0 is allowed) or at least this in size:
+#: smaller masses, lengths or inertias make M or J M^-1 J^T singular to round-off
+MAGNITUDE_MIN = 1e-12
 
 
 # --------------------------------------------------------------------------- checks
@@ -116,6 +119,9 @@ def _real(value: Any, rule: str) -> tuple[float | None, str | None]:
         or (rule == "negative" and not x < 0.0)
     ):
         return None, f"must be {text}, got {x!r}"
+    if x != 0.0 and abs(x) < MAGNITUDE_MIN:  # (the upper bound: _MAX_MAGNITUDE below)
+        return None, (f"must be 0 or at least {MAGNITUDE_MIN:g} in size (SI units; smaller "
+                      f"values make the model's matrices numerically singular), got {x!r}")
     return x, None
 
 
@@ -673,9 +679,13 @@ def load_parameters(path: str | os.PathLike[str]) -> RobotParameters:
         carries tomllib's ``(at line N, column M)``) or breaks any rule; every
         message starts with the file name.
     """
+    from closedchain.cache import read_input
+
     source = os.fspath(path)
     try:
-        raw = Path(source).read_bytes()
+        raw = read_input(source, "parameter file")
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
     except FileNotFoundError:
         raise ParameterError(f"{source}: parameter file not found") from None
     except IsADirectoryError:

@@ -81,6 +81,42 @@ def check_settings(method: str, rtol: float, atol: float, dt: float, duration: f
                             f"(0, duration = {duration:g} s]")
 
 
+#: peak memory of one output sample over a run (states, outputs, the CSV rows being
+#: written): measured 660-800 B for the robot (benchmarks/README.md), with a margin
+BYTES_PER_SAMPLE = 1000
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to this process now (Linux: MemAvailable), or None."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        import os
+
+        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_samples(n_samples: int, where: str, dt_name: str) -> None:
+    """Refuse a run with more samples than :data:`MAX_SAMPLES` or than the available memory
+    holds (at :data:`BYTES_PER_SAMPLE` each, leaving a fifth free), before integrating."""
+    if n_samples > MAX_SAMPLES:
+        raise SettingsError(f"{where}{n_samples:.3g} output samples, more than "
+                            f"{MAX_SAMPLES:.0e}: increase {dt_name} or shorten the duration")
+    avail = available_memory()
+    need = n_samples * BYTES_PER_SAMPLE
+    if avail is not None and need > 0.8 * avail:
+        raise SettingsError(f"{where}{n_samples:.3g} output samples need about "
+                            f"{need / 1e9:.2g} GB of memory, {avail / 1e9:.2g} GB are "
+                            f"available: increase {dt_name} or shorten the duration")
+
+
 def analyze_at(mech: Any, x0: np.ndarray, *, n_points: int = 6, spread: Any = 0.05,
                seed: int = 0) -> ConstraintDynamicsResult:
     """The constraint dynamics algorithm at (and around) a state, irregularities recorded."""
@@ -228,9 +264,8 @@ def simulate_mechanism(
     if method in METHODS:
         rtol, atol = default_tolerances(method, rtol, atol)
     check_settings(method, rtol, atol, dt, duration, cli=False)
-    if seg_mod.n_samples(duration, dt) > MAX_SAMPLES:
-        raise ScenarioError(f"duration {duration:g} s at dt={dt:g} gives more than "
-                            f"{MAX_SAMPLES:.0e} samples: increase dt or shorten the run")
+    check_samples(seg_mod.n_samples(duration, dt),
+                  f"duration {duration:g} s at dt={dt:g} gives ", "dt")
     if controller is not None and inputs is not None:
         raise ScenarioError("give inputs= or controller=, not both: the controller computes "
                             "the inputs")

@@ -283,9 +283,15 @@ class _Collector:
 
 def load_scenario(path: str | FsPath) -> Scenario:
     """Read and validate a scenario file (layout in the module docstring)."""
+    from closedchain.cache import read_input
+
     path = FsPath(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_input(path, "scenario file").decode("utf-8")
+    except ValueError as exc:  # not a regular file, too big (UnicodeDecodeError below)
+        if isinstance(exc, UnicodeDecodeError):
+            raise ScenarioError(f"{path}: cannot read the scenario file ({exc})") from None
+        raise ScenarioError(str(exc)) from None
     except FileNotFoundError:
         raise ScenarioError(f"{path}: scenario file not found") from None
     except (OSError, UnicodeDecodeError) as exc:

@@ -195,11 +195,8 @@ def _prepare_run(params: RobotParameters, sc: Scenario, dt: float, prestress: bo
         torques = tuple(np.resize(np.asarray(torques, float), n))
         notes.append(f"built-in torques cycled to {n} arms: {list(torques)}")
     n_samples = int(math.floor(sc.duration / dt + 1e-9)) + 1
-    if n_samples > MAX_SAMPLES:
-        raise ScenarioError(
-            f"{src}: duration {sc.duration:g} s at --dt {dt:g} s gives {n_samples:.3g} output "
-            f"samples, more than {MAX_SAMPLES:.0e}: increase --dt or shorten the duration"
-        )
+    core.check_samples(n_samples, f"{src}: duration {sc.duration:g} s at --dt {dt:g} s gives ",
+                       "--dt")
     x0, p_s = start_state(params, sc)
     if (sc.source is None and sc.start.angle_offsets_deg is not None
             and len(sc.start.angle_offsets_deg) != 2 * n):
@@ -307,6 +304,25 @@ class RobotReferenceDrive:
         layout = [(np.array([k, 3 + k]), np.array([0, 1])) for k in range(3)]
         return path_drive(self.reference, layout, self.buf.size, self.steps,
                           6 if self.buf.size > 6 else None)
+
+
+def _check_robot_loop(cl: Any, params: RobotParameters, ctrl: Any) -> None:
+    """A ``closed_loop=`` must be the robot's, for these parameters and this kind of run."""
+    from closedchain.errors import SettingsError
+
+    model = getattr(cl, "model", None)
+    if not isinstance(cl, ClosedLoop) or getattr(model, "params", None) is None:
+        raise SettingsError("closed_loop= must be a closed loop of the robot "
+                            "(closedchain.simulation.simulate.build_closed_loop)")
+    import dataclasses
+
+    if dataclasses.replace(model.params, controller=params.controller) != params:
+        raise SettingsError("closed_loop= was built for other robot parameters than this "
+                            "run's: build it with the same parameters, or leave it out")
+    if (cl.tracking is None) != (ctrl is None):
+        raise SettingsError("closed_loop= was built " + ("without" if cl.tracking is None
+                            else "with") + " the TCP controller; this scenario is the other "
+                            "way round")
 
 
 def simulate(
@@ -436,6 +452,7 @@ def _simulate_robot(
             jacobian=jac))
         build_time = time.perf_counter() - t_b
     else:
+        _check_robot_loop(closed_loop, params, ctrl)
         build_time = 0.0
     cl = closed_loop
     n_extra = (n - 2) if ctrl is not None else 0
