@@ -8,11 +8,13 @@ settings, and each setting gets
 
 * its TCP error: the largest Euclidean distance ``|tcp - tcp_ref|`` over the
   samples;
-* its wall time: the best of 5 repeats of the whole call as a user makes it,
-  after one warm-up call (closedchain: ``cc.simulate(...)`` plus reading
-  ``r.tcp``; the peers: their integration call plus the TCP at the samples;
-  the S3 baseline: ``baseline.simulate_s3(...)`` plus the TCP).  Calls slower
-  than :data:`SLOW_CALL_S` are repeated fewer times (the ``reps`` column).
+* its wall time: the best of at least 5 repeats of the whole call as a user
+  makes it, after one warm-up call (closedchain: ``cc.simulate(...)`` plus
+  reading ``r.tcp``; the peers: their integration call plus the TCP at the
+  samples; the S3 baseline: ``baseline.simulate_s3(...)`` plus the TCP).  Fast
+  calls are repeated until 0.1 s is spent (at most 100 times), calls slower
+  than :data:`SLOW_CALL_S` fewer times (the ``reps`` column): the same rule
+  for every side.
 
 Sides:
 
@@ -71,6 +73,9 @@ REPEATS = 5
 #: a warm-up call slower than this gets fewer repeats (at least 2) so the run stays short
 SLOW_CALL_S = 0.4
 SLOW_BUDGET_S = 1.5
+#: fast calls: repeated until this much time is spent (at most FAST_MAX_REPEATS times)
+FAST_BUDGET_S = 0.1
+FAST_MAX_REPEATS = 100
 SIDES = ("closedchain", "Kane", "IDA", "MuJoCo", "baseline")
 MARKERS = {"closedchain": "o", "Kane": "s", "IDA": "^", "MuJoCo": "D", "baseline": "v"}
 
@@ -92,16 +97,20 @@ def best_time(call: Callable[[], Any], repeats: int) -> tuple[Any, float, int]:
     """One warm-up call (its result is returned), then the best of ``repeats`` timed calls.
 
     Where the first timed call takes more than :data:`SLOW_CALL_S`, the repeats are cut
-    to what fits :data:`SLOW_BUDGET_S` (at least 2).  The warm-up is not used for this:
-    it may carry a one-off build.
+    to what fits :data:`SLOW_BUDGET_S` (at least 2).  Fast calls are repeated until
+    :data:`FAST_BUDGET_S` is spent (at most :data:`FAST_MAX_REPEATS`), the same rule for
+    every side: the best of a handful of millisecond calls on a shared machine is noise.
+    The warm-up is not used for this: it may carry a one-off build.
     """
     out = call()
     best = math.inf
     done = 0
-    while done < repeats:
+    spent = 0.0
+    while done < repeats or (spent < FAST_BUDGET_S and done < FAST_MAX_REPEATS):
         t0 = time.perf_counter()
         call()
         dt = time.perf_counter() - t0
+        spent += dt
         best = min(best, dt)
         done += 1
         if done == 1 and dt > SLOW_CALL_S:
@@ -448,10 +457,11 @@ def write_outputs(args: argparse.Namespace, rows: list[Row], table: str, summary
         f"closedchain methods: {', '.join(methods)}.",
         "",
         f"Reference: closedchain DOP853 at rtol {REF_RTOL:g}, atol {REF_ATOL:g}. Error: max "
-        "over the 1 ms samples of the Euclidean TCP distance to it. Time: best of "
-        f"{args.repeats} repeats of the whole call after one warm-up (fewer, at least 2, "
-        f"where one call takes more than {SLOW_CALL_S:g} s: the `reps` column); the machine "
-        "may be shared, so times carry noise of up to a factor 2. closedchain "
+        "over the 1 ms samples of the Euclidean TCP distance to it. Time: best of at least "
+        f"{args.repeats} repeats of the whole call after one warm-up (repeated until "
+        f"{FAST_BUDGET_S:g} s is spent, at most {FAST_MAX_REPEATS}; fewer, at least 2, "
+        f"where one call takes more than {SLOW_CALL_S:g} s: the `reps` column), the same "
+        "rule for every side; the machine may be shared, so times carry noise. closedchain "
         "and Kane/IDA/baseline: atol = rtol * 1e-2. MuJoCo: solref (3 dt, 1), solimp "
         "0.9999; dt above 1 ms is interpolated (cubic Hermite) to the 1 ms samples.",
         "",

@@ -141,7 +141,11 @@ class SimulationResult:
 
     @property
     def tcp(self) -> np.ndarray:
-        """Arm 1's tip, the controlled TCP position (N, 2)."""
+        """Arm 1's tip, the controlled TCP position (N, 2) (computed alone: the other tips
+        only when asked for)."""
+        d = self.trajectory.declared
+        if "x_tcp" in d and "y_tcp" in d:
+            return np.hstack([d["x_tcp"], d["y_tcp"]])
         return self.tips[:, 0, :]
 
     @property

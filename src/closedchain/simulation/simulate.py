@@ -91,7 +91,8 @@ def build_closed_loop(
                 f"the TCP controller expects relative degrees (2, 2, 0, ...), found "
                 f"{law.relative_degrees}"
             )
-    cl = build_closed_loop_of(mech, fb, law, declared=("tips", "kinetic_energy"),
+    cl = build_closed_loop_of(mech, fb, law, declared=("tips", "x_tcp", "y_tcp",
+                                                       "kinetic_energy"),
                               jacobian=jacobian, model=model)
     object.__setattr__(cl, "build_time_s", time.perf_counter() - t0)
     return cl
