@@ -131,3 +131,58 @@ def sympy_saddle_point(system: Any, constants: dict, inputs: Sequence[Any] = ()
         return sol[:n], sol[n:]
 
     return solve
+
+
+def numpy_robot_rhs(params: Any, poles: Sequence[float] = (-25.0, -25.0)) -> Callable:
+    """``x' = rhs(t, x)`` of the torque-free robot with the closures made attractive, by
+    hand in numpy (no sympy, no CasADi, no closedchain model code).
+
+    Each arm (absolute angles ``q1, q2``, centres of mass at mid-link, the arm's share
+    ``m_e / n`` of the TCP mass at its tip) has, by Lagrange,
+    ``M = [[m1 l1^2/4 + Th1 + (m2 + me) l1^2, a cos(q1 - q2)], [., m2 l2^2/4 + Th2 +
+    me l2^2]]`` with ``a = l1 l2 (m2/2 + me)`` and ``C = a sin(q1 - q2) [q2'^2, -q1'^2]``.
+    The tips are tied by ``c_i = r_i - r_n`` (i < n) with the joint forces ``F_i`` on tip
+    ``i`` and ``-sum F_i`` on tip ``n``: ``M q'' + C = J_c^T F``, and ``F`` is chosen so
+    that ``c'' + (a1) c' + (a0) c = 0`` for the characteristic polynomial of ``poles``.
+    """
+    arms = params.arms
+    n = len(arms)
+    me = params.tcp_mass / n
+    p1, p2 = poles[0], poles[-1]
+    a1, a0 = -(p1 + p2), p1 * p2
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        q, dq = x[: 2 * n], x[2 * n:]
+        mass = np.zeros((2 * n, 2 * n))
+        cor = np.zeros(2 * n)
+        tips, jacs, acc = [], [], []
+        for i, arm in enumerate(arms):
+            (l1, l2), (m1, m2), (th1, th2) = arm.lengths, arm.masses, arm.inertias
+            q1, q2 = q[2 * i], q[2 * i + 1]
+            w1, w2 = dq[2 * i], dq[2 * i + 1]
+            a = l1 * l2 * (m2 / 2 + me)
+            s = slice(2 * i, 2 * i + 2)
+            mass[s, s] = [[m1 * l1**2 / 4 + th1 + (m2 + me) * l1**2, a * np.cos(q1 - q2)],
+                          [a * np.cos(q1 - q2), m2 * l2**2 / 4 + th2 + me * l2**2]]
+            cor[s] = a * np.sin(q1 - q2) * np.array([w2**2, -w1**2])
+            tips.append(np.array(arm.base) + l1 * np.array([np.cos(q1), np.sin(q1)])
+                        + l2 * np.array([np.cos(q2), np.sin(q2)]))
+            jacs.append(np.array([[-l1 * np.sin(q1), -l2 * np.sin(q2)],
+                                  [l1 * np.cos(q1), l2 * np.cos(q2)]]))
+            acc.append(-l1 * w1**2 * np.array([np.cos(q1), np.sin(q1)])
+                       - l2 * w2**2 * np.array([np.cos(q2), np.sin(q2)]))
+        m_c = 2 * (n - 1)
+        jc = np.zeros((m_c, 2 * n))
+        for i in range(n - 1):
+            jc[2 * i: 2 * i + 2, 2 * i: 2 * i + 2] = jacs[i]
+            jc[2 * i: 2 * i + 2, 2 * n - 2:] = -jacs[-1]
+        c = np.concatenate([tips[i] - tips[-1] for i in range(n - 1)])
+        dc = jc @ dq
+        jdq = np.concatenate([acc[i] - acc[-1] for i in range(n - 1)])
+        minv_jt = np.linalg.solve(mass, jc.T)
+        minv_c = np.linalg.solve(mass, cor)
+        forces = np.linalg.solve(jc @ minv_jt, jc @ minv_c - jdq - a1 * dc - a0 * c)
+        ddq = minv_jt @ forces - minv_c
+        return np.concatenate([dq, ddq])
+
+    return rhs

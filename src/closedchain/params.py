@@ -78,8 +78,8 @@ _RULES = {
 }
 
 _ORDINALS = ("first", "second")
-#: every number of a parameter file is 0 (where 0 is allowed) or at least this in size:
-#: smaller masses, lengths or inertias make M or J M^-1 J^T singular to round-off
+#: every length, mass and inertia is 0 (where 0 is allowed) or at least this: smaller
+#: ones make M or J M^-1 J^T singular to round-off
 MAGNITUDE_MIN = 1e-12
 
 
@@ -119,7 +119,8 @@ def _real(value: Any, rule: str) -> tuple[float | None, str | None]:
         or (rule == "negative" and not x < 0.0)
     ):
         return None, f"must be {text}, got {x!r}"
-    if x != 0.0 and abs(x) < MAGNITUDE_MIN:  # (the upper bound: _MAX_MAGNITUDE below)
+    if rule in ("positive", "nonnegative") and 0.0 < x < MAGNITUDE_MIN:  # sizes, not
+        # coordinates (a base at 6e-17 is round-off of 0); the upper bound: _MAX_MAGNITUDE
         return None, (f"must be 0 or at least {MAGNITUDE_MIN:g} in size (SI units; smaller "
                       f"values make the model's matrices numerically singular), got {x!r}")
     return x, None
