@@ -1,5 +1,9 @@
 """Shared independent computations for the tests (never closedchain's own pipeline).
 
+* the robot by hand: :func:`residuals_from_q`, :func:`constraint_jacobian`,
+  :func:`velocity_product` (numpy kinematics) and :func:`numpy_robot_rhs` (Lagrange
+  by hand, the closures made attractive);
+
 * :func:`double_pole_law`, :func:`single_pole_law`: closed-form solutions of the
   designed error dynamics ``e'' + 2a e' + a^2 e = 0`` and ``e' + a e = 0``;
 * :func:`sympy_reduced_ode`: sympy's own *reduced* Kane equations (dependent
@@ -186,3 +190,41 @@ def numpy_robot_rhs(params: Any, poles: Sequence[float] = (-25.0, -25.0)) -> Cal
         return np.concatenate([dq, ddq])
 
     return rhs
+
+
+# ----------------------------------------------------------------- the robot by hand
+def residuals_from_q(params: Any, q: np.ndarray) -> np.ndarray:
+    """c = [r_1e - r_ne; ...] (robot.md) from the numpy kinematics, one row per sample."""
+    from closedchain.model import kinematics
+
+    n = params.n_arms
+    tips = np.array([kinematics.tips(params.arms, qk) for qk in np.atleast_2d(q)])
+    return np.hstack([tips[:, i] - tips[:, n - 1] for i in range(n - 1)])
+
+
+def constraint_jacobian(params: Any, q: np.ndarray) -> np.ndarray:
+    """dc/dq from the numpy arm Jacobians (independent of the model's J)."""
+    from closedchain.model import kinematics
+
+    n = params.n_arms
+    blocks = [kinematics.arm_jacobian(a, q[2 * i], q[2 * i + 1])
+              for i, a in enumerate(params.arms)]
+    jac = np.zeros((2 * (n - 1), 2 * n))
+    for i in range(n - 1):
+        jac[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = blocks[i]
+        jac[2 * i : 2 * i + 2, 2 * n - 2 :] = -blocks[n - 1]
+    return jac
+
+
+def velocity_product(params: Any, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """(dJ/dt) dq in closed form: the centripetal part of each tip's acceleration."""
+    import math
+
+    n = params.n_arms
+    acc = []
+    for i, arm in enumerate(params.arms):
+        l1, l2 = arm.lengths
+        q1, q2, w1, w2 = q[2 * i], q[2 * i + 1], dq[2 * i], dq[2 * i + 1]
+        acc.append(np.array([-l1 * math.cos(q1) * w1**2 - l2 * math.cos(q2) * w2**2,
+                             -l1 * math.sin(q1) * w1**2 - l2 * math.sin(q2) * w2**2]))
+    return np.concatenate([acc[i] - acc[n - 1] for i in range(n - 1)])

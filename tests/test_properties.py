@@ -97,10 +97,9 @@ def robots(draw) -> RobotParameters:
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(robots(), st.integers(0, 2**31 - 1))
 def test_random_robots_follow_the_residual_law_and_an_independent_model(params, seed):
-    from conftest import numpy_robot_rhs
+    from conftest import constraint_jacobian, double_pole_law, numpy_robot_rhs, residuals_from_q
     from scipy.integrate import solve_ivp
 
-    from closedchain.model import kinematics
     from closedchain.simulation.scenario import Scenario, Start
 
     rng = np.random.default_rng(seed)
@@ -115,17 +114,14 @@ def test_random_robots_follow_the_residual_law_and_an_independent_model(params, 
         event("stopped: near-singular start")
         return
     event(f"{n} arms checked")
-    # the designed law for every residual from the start's c(0), c'(0)
+    # the designed law for every residual from the start's c(0), c'(0) (numpy kinematics)
     q0, dq0 = res.q[0], res.dq[0]
-    c = res.c
-    tips = kinematics.tips(params.arms, q0)
-    c0 = (tips[:-1] - tips[-1]).ravel()
-    jac = [kinematics.arm_jacobian(a, *q0[2 * i: 2 * i + 2]) @ dq0[2 * i: 2 * i + 2]
-           for i, a in enumerate(params.arms)]
-    dc0 = (np.array(jac[:-1]) - jac[-1]).ravel()
-    t = res.t[:, None]
-    law = (c0 + (dc0 + 25.0 * c0) * t) * np.exp(-25.0 * t)
-    assert np.max(np.abs(c - law)) <= 1e-8 * max(1.0, np.max(np.abs(c0)) / 1e-3)
+    c0 = residuals_from_q(params, q0)[0]
+    dc0 = constraint_jacobian(params, q0) @ dq0
+    law = double_pole_law(res.t, c0, dc0, 25.0)
+    # |c0| up to ~0.02 m: the law to 1e-8 of it (the integrator's relative error)
+    assert np.max(np.abs(residuals_from_q(params, res.q) - law)) <= 1e-8 * max(
+        1e-3, np.max(np.abs(c0)))
     # an independent numpy implementation (Lagrange by hand, index-1 with the same
     # Baumgarte-type stabilisation c'' + 50 c' + 625 c = 0) gives the same motion
     rhs = numpy_robot_rhs(params, poles=(-25.0, -25.0))

@@ -263,3 +263,25 @@ def test_plotting_leaves_the_callers_backend(tmp_path):
                           timeout=120)
     assert "BACKEND svg" in done.stdout, done.stderr
     assert (tmp_path / "fig3_robot.png").stat().st_size > 1000
+
+
+def test_concurrent_cold_builds_share_one_cache_safely(tmp_path):
+    """Two processes build the same robot at the same time into one empty cache: both
+    finish, with the same trajectory, and the cache holds whole entries only."""
+    cache = tmp_path / "cache"
+    env = _env(CLOSEDCHAIN_CACHE=str(cache))
+    procs = [subprocess.Popen([PY, "-m", "closedchain.cli", "simulate", "torque", "--out",
+                               f"o{i}", "--dt", "0.01"], env=env, cwd=tmp_path,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for i in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert all(p.returncode == 0 for p in procs), outs
+    a, b = (np.loadtxt(tmp_path / f"o{i}" / "trajectory.csv", delimiter=",", skiprows=1)
+            for i in range(2))
+    np.testing.assert_array_equal(a, b)
+    assert not [p for p in cache.iterdir() if p.name.startswith(("tmp", "."))]
+    for lib in cache.glob("*.so"):
+        import hashlib
+
+        want = (lib.with_name(lib.name + ".sha256")).read_text().strip()
+        assert hashlib.sha256(lib.read_bytes()).hexdigest() == want

@@ -23,6 +23,12 @@ import math
 
 import numpy as np
 import pytest
+from conftest import (
+    constraint_jacobian,
+    double_pole_law,
+    residuals_from_q,
+    velocity_product,
+)
 from scipy.integrate import cumulative_simpson
 
 import closedchain as cc
@@ -54,42 +60,6 @@ S3_LENGTH = 0.12 + 0.04 * math.pi / 2.0
 
 
 # --------------------------------------------------------------------------- helpers
-def double_pole_law(t: np.ndarray, e0: np.ndarray, de0: np.ndarray, a: float) -> np.ndarray:
-    """Solution of e'' + 2a e' + a^2 e = 0, one column per component of e0."""
-    t = np.asarray(t)[:, None]
-    return (e0[None, :] + (de0[None, :] + a * e0[None, :]) * t) * np.exp(-a * t)
-
-
-def residuals_from_q(params, q: np.ndarray) -> np.ndarray:
-    """c = [r_1e - r_ne; ...] (robot.md) from the numpy kinematics, one row per sample."""
-    n = params.n_arms
-    tips = np.array([kinematics.tips(params.arms, qk) for qk in np.atleast_2d(q)])
-    return np.hstack([tips[:, i] - tips[:, n - 1] for i in range(n - 1)])
-
-
-def constraint_jacobian(params, q: np.ndarray) -> np.ndarray:
-    """dc/dq from the numpy arm Jacobians (independent of the model's J)."""
-    n = params.n_arms
-    blocks = [kinematics.arm_jacobian(a, q[2 * i], q[2 * i + 1]) for i, a in enumerate(params.arms)]
-    jac = np.zeros((2 * (n - 1), 2 * n))
-    for i in range(n - 1):
-        jac[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = blocks[i]
-        jac[2 * i : 2 * i + 2, 2 * n - 2 :] = -blocks[n - 1]
-    return jac
-
-
-def velocity_product(params, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-    """(dJ/dt) dq in closed form: the centripetal part of each tip's acceleration."""
-    n = params.n_arms
-    acc = []
-    for i, arm in enumerate(params.arms):
-        l1, l2 = arm.lengths
-        q1, q2, w1, w2 = q[2 * i], q[2 * i + 1], dq[2 * i], dq[2 * i + 1]
-        acc.append(np.array([-l1 * math.cos(q1) * w1**2 - l2 * math.cos(q2) * w2**2,
-                             -l1 * math.sin(q1) * w1**2 - l2 * math.sin(q2) * w2**2]))
-    return np.concatenate([acc[i] - acc[n - 1] for i in range(n - 1)])
-
-
 def index_at(t: np.ndarray, value: float) -> int:
     k = int(np.argmin(np.abs(t - value)))
     assert abs(t[k] - value) < 1e-12

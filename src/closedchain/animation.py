@@ -42,7 +42,7 @@ def animate(result: Any, path: str | Path, *, fps: int = 20, duration: float | N
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=60)
         buf.seek(0)
-        images.append(Image.open(buf).convert("P", palette=Image.ADAPTIVE))
+        images.append(Image.open(buf).convert("P", palette=Image.Palette.ADAPTIVE))
     plt.close(fig)
     out = io.BytesIO()
     images[0].save(out, format="GIF", save_all=True, append_images=images[1:],

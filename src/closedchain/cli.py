@@ -12,6 +12,7 @@ import json
 import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from closedchain import __version__
 from closedchain.errors import ClosedChainError, SimulationError
@@ -26,7 +27,7 @@ _NUMBER_OPTIONS = ("--rtol", "--atol", "--dt", "--duration")
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2, no traceback
+    def error(self, message: str) -> NoReturn:  # one line, exit 2, no traceback
         self.print_usage(sys.stderr)
         self.exit(EXIT_USER_ERROR, f"closedchain: error: {message}\n")
 
@@ -234,8 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
     try:
         from closedchain.simulation import cli_support
     except ImportError:  # pragma: no cover - simulation not installed
-        cli_support = None
-    if cli_support is not None:
+        pass
+    else:
         cli_support.add_commands(add)
     return parser
 

@@ -8,7 +8,10 @@ usual ``ValueError`` / ``RuntimeError`` as well.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class ClosedChainError(Exception):
@@ -33,7 +36,18 @@ class ModelError(ClosedChainError, ValueError):
 
 
 class KinematicsError(ModelError):
-    """A point outside the workspace or a singular configuration."""
+    """A point outside the workspace or a singular configuration.
+
+    Raised by :meth:`Reference.check_workspace`, it carries the attributes declared
+    here (the arm, 1-based, the arc length ``s``, the segment, 1-based, the point and
+    its reach margin); other raisers set none of them.
+    """
+
+    arm: int
+    s: float
+    segment: int
+    point: np.ndarray
+    reach_margin: float
 
 
 class RankConditionError(ClosedChainError, ValueError):

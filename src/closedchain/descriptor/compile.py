@@ -20,7 +20,7 @@ import subprocess
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
@@ -146,6 +146,7 @@ class NativeFunction:
         keep, base = [], (ctypes.c_void_p * len(self._in))()
         stride = np.zeros(len(self._in), dtype=np.int64)
         for i, a in enumerate(args):
+            buf: np.ndarray
             if a is None:
                 buf = self._in[i]
                 buf[:] = np.ravel(np.asarray(fixed[i], float), order="F")
@@ -195,12 +196,13 @@ class VMFunction:
         fun = self._fun
 
         def call(*args: Any) -> np.ndarray:
-            full = [None] * n
+            full: list[ca.DM | None] = [None] * n
             for i, v in fixed_dm.items():
                 full[i] = v
             for i, v in zip(free, args, strict=True):
                 full[i] = ca.DM(v)
-            return np.array(fun.call(full)[0]).ravel()
+            # every slot is filled: the fixed inputs above, the free ones (strict zip) here
+            return np.array(fun.call(cast("list[ca.DM]", full))[0]).ravel()
 
         return call
 

@@ -251,7 +251,7 @@ def start(mech: Any) -> tuple[np.ndarray, np.ndarray]:
     n_arms = (mech.n_coordinates - 3) // 2
     pose = np.r_[PATH_START, 0.0] + np.asarray(START_OFFSET)
     elbows = ELBOWS if n_arms == N_ARMS else None
-    return pose_state(mech, pose, elbows=elbows, **_values_of(mech))
+    return pose_state(mech, pose, velocity=(0.0, 0.0, 0.0), elbows=elbows, **_values_of(mech))
 
 
 # ---------------------------------------------------------------- reference

@@ -76,7 +76,8 @@ def mechanism(**values: float) -> Any:
 def start(mech: Any) -> tuple[np.ndarray, np.ndarray]:
     """At rest, at the path's start, orientation PHI0, plus START_OFFSET; elbows ELBOWS."""
     pose = np.r_[base.PATH_START, PHI0] + np.asarray(base.START_OFFSET)
-    return base.pose_state(mech, pose, elbows=ELBOWS, **base._values_of(mech))
+    return base.pose_state(mech, pose, velocity=(0.0, 0.0, 0.0), elbows=ELBOWS,
+                           **base._values_of(mech))
 
 
 def prestress_output(mech: Any) -> Any:

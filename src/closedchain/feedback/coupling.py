@@ -245,13 +245,13 @@ def coupling_feedback(
     n_alpha = sum(len(ch) for ch in chains)
     alpha = ca.SX.sym("alpha", n_alpha)
     alpha_value = np.concatenate([characteristic_coefficients(pl) for pl in chain_poles])
-    v = []
+    v_rows = []
     pos = 0
     for ch in chains:
         terms = [alpha[pos + lvl] * restr[idx].expr for lvl, idx in enumerate(ch)]
-        v.append(-ca.sum1(ca.vertcat(*terms)))
+        v_rows.append(-ca.sum1(ca.vertcat(*terms)))
         pos += len(ch)
-    v = ca.vertcat(*v)
+    v = ca.vertcat(*v_rows)
     sol = ca.solve(mb1, ca.horzcat(v - ma, -mb2))
     r11 = sol[:, 0]
     f1 = sol[:, 1:]

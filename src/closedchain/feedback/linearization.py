@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import casadi as ca
 import numpy as np
@@ -113,7 +114,10 @@ def io_linearization(
             f"the controller needs as many outputs as inputs: {len(outputs)} outputs "
             f"({', '.join(o.name for o in outputs)}) for {s.n_inputs} inputs"
         )
-    rows, bs, rhos, ys = [], [], [], []
+    rows: list[ca.SX] = []
+    bs: list[list[ca.SX]] = []
+    rhos: list[int] = []
+    ys: list[ca.SX] = []
     for out in outputs:
         if out.feedthrough is not None:
             k = ca.DM(np.asarray(out.feedthrough, float)).T
@@ -134,7 +138,9 @@ def io_linearization(
             rhos.append(0)
             ys.append(ca.SX(0))
             continue
-        lie = [out.h]
+        # h is None only for an output never bound to an expression: casadi rejects it below
+        h = cast(ca.SX, out.h)
+        lie = [h]
         for _ in range(s.state_dim):
             grad = ca.jacobian(lie[-1], x)
             lb = ca.mtimes(grad, feedback.B_cl)
@@ -147,7 +153,7 @@ def io_linearization(
             raise ModelError(f"output {out.name} has no finite relative degree")
         rhos.append(len(lie) - 1)
         bs.append(lie)
-        ys.append(out.h)
+        ys.append(h)
     split = _split_poles(poles, [r for r in rhos if r], "tracking")
     chain_poles = [split.pop(0) if r else () for r in rhos]
     kappa_value = np.concatenate(

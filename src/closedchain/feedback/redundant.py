@@ -117,6 +117,7 @@ def redundant_feedback(cda: ConstraintDynamicsResult, chain_poles: list[tuple[fl
     r = s.n_constraints - cda.n_redundant_constraints
     check = ca.Function("a", [s.x, s.p], [a_mat])
     norms = []
+    assert cda.on_points is not None  # constraint_dynamics always records the points on N
     for pt in cda.on_points:  # on N: off it the closures are not redundant
         val = np.array(check(pt, s.p_value))
         norms.append(np.linalg.norm(val, axis=1))

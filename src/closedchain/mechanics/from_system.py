@@ -217,7 +217,7 @@ def _collect(spec: _Spec, me: Any) -> None:
             ing.append((f"body {b.name} I", b.central_inertia.to_matrix(N)))
         ing.append((f"body {b.name} V", sp.sympify(b.potential_energy)))
     spec.bodies = moving
-    acting = []
+    acting: list[Any] = []
     for ld in spec.loads:
         k = len(acting)
         if isinstance(ld, me.Force):
@@ -262,9 +262,9 @@ def _drawing(spec: _Spec, me: Any) -> None:
     for j in spec.joints:
         a, b = add(j.parent.masscenter), add(j.parent_point)
         c, d = add(j.child_point), add(j.child.masscenter)
-        for pair in ((a, b), (b, c), (c, d)):
-            if None not in pair and pair[0] != pair[1]:
-                spec.segments.append(pair)
+        for p0, p1 in ((a, b), (b, c), (c, d)):
+            if p0 is not None and p1 is not None and p0 != p1:
+                spec.segments.append((p0, p1))
 
 
 def _validate(spec: _Spec, consts: dict[Any, float], t: Any) -> None:
@@ -320,13 +320,13 @@ def _validate(spec: _Spec, consts: dict[Any, float], t: Any) -> None:
     if missing:
         import difflib
 
-        names = ", ".join(str(s) for s in missing)
+        listed = ", ".join(str(s) for s in missing)
         unused = [str(k) for k in consts if k not in free and str(k) not in
                   {str(sym) for sym in free}]
         close = difflib.get_close_matches(str(missing[0]), unused, n=1)
         hint = f" (constants has '{close[0]}': a typo?)" if close else ""
         raise ModelError(f"{spec.name}: no value for the symbol{'s' if len(missing) > 1 else ''} "
-                         f"{names}: give {'them' if len(missing) > 1 else 'it'} in "
+                         f"{listed}: give {'them' if len(missing) > 1 else 'it'} in "
                          f"constants={{...}}{hint}")
     twice = sorted(str(sym) for sym in free if sym in consts and str(sym) in by_name)
     if twice:

@@ -19,9 +19,16 @@ from closedchain.errors import KinematicsError
 
 
 class ArmLike(Protocol):
-    base: tuple[float, float]
-    lengths: tuple[float, float]
-    elbow: int
+    """What the kinematics reads of an arm (read-only, so frozen dataclasses qualify)."""
+
+    @property
+    def base(self) -> tuple[float, float]: ...
+
+    @property
+    def lengths(self) -> tuple[float, float]: ...
+
+    @property
+    def elbow(self) -> int: ...
 
 
 def tip_position(arm: ArmLike, q1: float, q2: float) -> np.ndarray:
@@ -104,7 +111,7 @@ def inverse_kinematics(
     arms: Sequence[ArmLike], point: Sequence[float], *, where: str = ""
 ) -> np.ndarray:
     """Stacked angles ``q`` of all arms with every tip at ``point`` (one TCP)."""
-    q = []
+    q: list[float] = []
     for i, arm in enumerate(arms):
         q.extend(arm_inverse_kinematics(arm, point, where=f"{where} (arm {i + 1})"))
     return np.array(q)
@@ -124,7 +131,7 @@ def consistent_velocities(
     """Joint velocities ``dq`` such that every tip moves with ``tcp_velocity``."""
     q = np.asarray(q, dtype=float)
     v = np.asarray(tcp_velocity, dtype=float)
-    dq = []
+    dq: list[float] = []
     for i, arm in enumerate(arms):
         jac = arm_jacobian(arm, q[2 * i], q[2 * i + 1])
         if abs(np.linalg.det(jac)) < 1e-12 * max(arm.lengths) ** 2:

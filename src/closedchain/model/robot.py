@@ -185,6 +185,7 @@ def build_robot(params: RobotParameters) -> RobotModel:
     q = ca.SX.sym("q", 2 * n)
     dq = ca.SX.sym("dq", 2 * n)
     p = ca.SX.sym("p", N_ARM_PARAMS * n)
+    energy: ca.SX | int
     blocks, cs, gfs, gts, tips, energy = [], [], [], [], [], 0
     for i in range(n):
         rows = slice(2 * i, 2 * i + 2)

@@ -127,7 +127,7 @@ def traced_drive(exprs: Sequence[ca.SX]) -> CompiledDrive:
 N_PATH_THETA = 14
 
 
-def _path_expr(t: ca.SX, th: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+def _path_expr(t: ca.SX, th: ca.SX | np.ndarray) -> tuple[ca.SX, ca.SX, ca.SX]:
     """``(y, y', y'')`` of a path reference on one piece and one time-law branch.
 
     Paper §4 / robot.md S3: ``y = p(s(t))``, ``y' = p'(s) s'``, ``y'' = p''(s) s'^2 +
@@ -395,8 +395,11 @@ def _integrate_segments(cl: ClosedLoop, segs: list[Segment], x0: np.ndarray,
                 if not rel.size:
                     continue
                 key = ("cvodes", method, rtol, atol, max_steps, drive_key, rel.tobytes())
-                runner = cl.memo(key, lambda rel=rel: _runner(
-                    cl, drive_fn, method, rtol, atol, rel, max_steps), limit=32)
+
+                def build(rel: np.ndarray = rel) -> _Runner:
+                    return _runner(cl, drive_fn, method, rtol, atol, rel, max_steps)
+
+                runner = cl.memo(key, build, limit=32)
                 tw = time.perf_counter()
                 try:
                     xf, qf, counts = runner(x_seg, np.r_[theta, t_a, health_min], x.size, rel.size)

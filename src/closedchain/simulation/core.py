@@ -62,9 +62,10 @@ def default_tolerances(method: str, rtol: float | None = None, atol: float | Non
             atol if atol is not None else (COMPILED_ATOL if compiled else DEFAULT_ATOL))
 
 
-def check_settings(method: str, rtol: float, atol: float, dt: float, duration: float, *,
-                   cli: bool = True) -> None:
-    """The integrator settings, refused (:class:`SettingsError`) in the caller's words."""
+def check_settings(method: str, rtol: float | None, atol: float | None, dt: float,
+                   duration: float, *, cli: bool = True) -> None:
+    """The integrator settings, refused (:class:`SettingsError`) in the caller's words
+    (a tolerance of None, not filled in by :func:`default_tolerances`, is refused)."""
     name = (lambda k: f"--{k}") if cli else (lambda k: f"{k}=")
     if method not in METHODS:
         raise SettingsError(f"{name('method')}{'' if not cli else ' '}{method!r}: choose one "
@@ -73,6 +74,7 @@ def check_settings(method: str, rtol: float, atol: float, dt: float, duration: f
         if not (isinstance(v, int | float) and math.isfinite(v) and 0 < v < 1):
             raise SettingsError(f"{name(key)}{'' if not cli else ' '}{v!r}: must be a number "
                                 "in (0, 1)")
+    assert rtol is not None  # refused just above
     if rtol < 100 * np.finfo(float).eps:
         raise SettingsError(f"{name('rtol')}{'' if not cli else ' '}{rtol:g}: below 100 "
                             "machine epsilons, the integrator cannot reach it")
@@ -178,17 +180,19 @@ def run_integration(cl: ClosedLoop, segs: list[seg_mod.Segment], x0: np.ndarray,
     """Integrate the segments with ``method``: CVODES on the compiled drive where there is
     one (a drive of Python functions runs on solve_ivp instead, and the note says so)."""
     compiled = drive.compiled(segs) if method in COMPILED_METHODS else None
-    kw = {"rtol": rtol, "atol": atol, "max_rhs": max_rhs, "progress": progress,
-          "subject": subject}
     if compiled is not None:
-        return integrate_compiled(cl, segs, x0, compiled, drive, method=method, **kw), compiled
+        return integrate_compiled(cl, segs, x0, compiled, drive, method=method, rtol=rtol,
+                                  atol=atol, max_rhs=max_rhs, progress=progress,
+                                  subject=subject), compiled
     if method in COMPILED_METHODS:
-        integ = integrate(cl, segs, x0, drive, method=FALLBACK_METHOD, **kw)
+        integ = integrate(cl, segs, x0, drive, method=FALLBACK_METHOD, rtol=rtol, atol=atol,
+                          max_rhs=max_rhs, progress=progress, subject=subject)
         integ.notes.append(f"{method} needs the inputs as constants, functions of t that "
                            "trace to CasADi expressions (numpy, no branches on t) or paths; "
                            f"these ran on solve_ivp {FALLBACK_METHOD}")
         return integ, None
-    return integrate(cl, segs, x0, drive, method=method, **kw), None
+    return integrate(cl, segs, x0, drive, method=method, rtol=rtol, atol=atol,
+                     max_rhs=max_rhs, progress=progress, subject=subject), None
 
 
 def _check_closed_loop(cl: ClosedLoop, mech: Any, controller: Tracking | None) -> None:
@@ -264,6 +268,7 @@ def simulate_mechanism(
     if method in METHODS:
         rtol, atol = default_tolerances(method, rtol, atol)
     check_settings(method, rtol, atol, dt, duration, cli=False)
+    assert rtol is not None and atol is not None  # check_settings refuses None
     check_samples(seg_mod.n_samples(duration, dt),
                   f"duration {duration:g} s at dt={dt:g} gives ", "dt")
     if controller is not None and inputs is not None:
@@ -290,6 +295,8 @@ def simulate_mechanism(
         _check_closed_loop(closed_loop, mech, controller)
         cl, build_time = closed_loop, 0.0
     drive = ReferenceDrive(cl.tracking) if cl.tracking is not None else drive_in
+    # no tracking law only without a controller (checked above), and then drive_in is set
+    assert drive is not None
     breaks = [*breakpoints, *(controller.all_breakpoints() if controller else ())]
     segs = seg_mod.segments(duration, dt, breaks)
     prog = Progress(progress, duration)
@@ -322,6 +329,7 @@ def _with_reference(cl: ClosedLoop, controller: Tracking) -> ClosedLoop:
     integrators and the rest shared)."""
     import dataclasses
 
+    assert cl.tracking is not None  # a closed loop built with a controller
     law = cl.tracking.with_reference(controller.reference, controller.all_breakpoints())
     law = dataclasses.replace(law, spec=controller)
     return dataclasses.replace(cl, tracking=law, _memo=cl._memo)

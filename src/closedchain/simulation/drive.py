@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import Any, Protocol, cast
 
 import casadi as ca
 import numpy as np
@@ -29,6 +29,13 @@ from closedchain.simulation.compiled import (
 from closedchain.simulation.integrate import InputFunctionError
 from closedchain.simulation.reference import Reference
 from closedchain.simulation.segments import Segment
+
+
+class _SymbolicReference(Protocol):
+    """A reference that gives itself as CasADi expressions of ``t`` (see
+    :meth:`ReferenceDrive.compiled`)."""
+
+    def symbolic(self, t: Any, at: float) -> Sequence[Any]: ...
 
 
 class ConstantDrive:
@@ -148,11 +155,12 @@ def _symbolic_reference(law: TrackingLaw, segs: list[Segment]) -> CompiledDrive 
     theta = ca.SX.sym("theta", 0)
     fns: dict[int, tuple[ca.Function, tuple[Any, ...]]] = {}
     buf = np.empty(law.n_reference)
+    ref = cast(_SymbolicReference, law.reference)  # the caller checked for symbolic()
     for seg in segs:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                parts = law.reference.symbolic(t, seg.midpoint)
+                parts = ref.symbolic(t, seg.midpoint)
             w = ca.SX.zeros(law.n_reference)
             for k, (positions, outputs) in enumerate(law._layout):
                 values = parts[k]

@@ -259,8 +259,10 @@ def save_run(out_dir: str | Path, names: list[str], data: np.ndarray,
             temps.append(_write_temp(paths["trajectory"],
                                      lambda fh: _write_csv(fh, names, data)))
         else:
+            # numpy's stub types **kwds so that they may collide with allow_pickle: bool
             temps.append(_write_temp(paths["trajectory"], lambda fh: np.savez(
-                fh, **{nm: np.ascontiguousarray(data[:, i]) for i, nm in enumerate(names)}),
+                fh, **{nm: np.ascontiguousarray(data[:, i])  # type: ignore[arg-type]
+                       for i, nm in enumerate(names)}),
                 binary=True))
         text = json.dumps(summary, indent=2) + "\n"
         temps.append(_write_temp(paths["summary"], lambda fh: fh.write(text)))

@@ -54,8 +54,8 @@ class Samples:
                 fn = drive.function(self.segs[k])[0] if self.segs is not None else None
                 thetas = np.repeat(np.asarray(theta, float)[:, None], idx.size, axis=1)
                 out[idx] = drive.values(self.t[idx], thetas, fn)
-        for k in np.flatnonzero(~done):
-            out[k] = self.drive_at(float(self.t[k]))
+        for j in np.flatnonzero(~done):
+            out[j] = self.drive_at(float(self.t[j]))
         return out
 
     def _mapped(self, name: str, args: list[np.ndarray | None]) -> np.ndarray:

@@ -354,7 +354,7 @@ def scenario_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Sc
         td = col.number(timing.get("duration", 2.5), "controller.timing.duration",
                         positive=True)
         pre = ct.get("prestress", [])
-        steps = []
+        steps: list[tuple[float, float]] = []
         if not isinstance(pre, list):
             col.add("controller.prestress: must be an array of tables ([[controller.prestress]])")
             pre = []

@@ -312,7 +312,7 @@ def _check_robot_loop(cl: Any, params: RobotParameters, ctrl: Any) -> None:
     from closedchain.errors import SettingsError
 
     model = getattr(cl, "model", None)
-    if not isinstance(cl, ClosedLoop) or getattr(model, "params", None) is None:
+    if not isinstance(cl, ClosedLoop) or model is None or getattr(model, "params", None) is None:
         raise SettingsError("closed_loop= must be a closed loop of the robot "
                             "(closedchain.simulation.simulate.build_closed_loop)")
     import dataclasses
@@ -436,6 +436,7 @@ def _simulate_robot(
     if method in METHODS:
         rtol, atol = core.default_tolerances(method, rtol, atol)
     core.check_settings(method, rtol, atol, dt, sc.duration, cli=cli)
+    assert rtol is not None and atol is not None  # check_settings refuses None
     n = params.n_arms
     ctrl = sc.controller
     src = sc.source or f"built-in scenario '{sc.name}'"
@@ -462,6 +463,8 @@ def _simulate_robot(
     if cl.tracking is None:
         drive: Any = ConstantDrive(u_const)
     else:
+        # a tracking law only with a controller (checked above), and then a reference
+        assert prep.reference is not None
         drive = RobotReferenceDrive(prep.reference, prep.steps, cl.tracking.n_reference)
         breaks += list(prep.reference.breakpoints)
     segs = seg_mod.segments(sc.duration, dt, breaks)
