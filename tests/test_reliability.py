@@ -123,8 +123,9 @@ def test_npz_holds_the_same_columns_as_the_csv(tmp_path):
 @pytest.mark.parametrize("method", ["CVODES", "DOP853"])
 def test_a_signal_mid_run_writes_the_samples_so_far(tmp_path, monkeypatch, sig, code, method):
     """The signal is delivered to this process when the run starts the piece after t = 2 s
-    (the CLI's handlers are installed by main): exit 130/143, status "interrupted", the
-    samples up to that piece's start, no temporary file."""
+    (the CLI's handlers are installed by main): that piece is finished, then the run
+    stops: exit 130/143, status "interrupted", the samples up to that piece's end, no
+    temporary file."""
     scen = tmp_path / "long.toml"
     scen.write_text('[scenario]\nname = "long"\nduration = 50.0\n'
                     "[start]\ntcp_velocity = [0.10, 0.05]\n")
@@ -163,7 +164,7 @@ def test_a_signal_mid_run_writes_the_samples_so_far(tmp_path, monkeypatch, sig, 
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["status"] == "interrupted" and signal.Signals(sig).name in summary["error"]
     data = np.loadtxt(tmp_path / "o" / "trajectory.csv", delimiter=",", skiprows=1)
-    assert 2.0 <= data[-1, 0] <= sent[0] + 1e-9 and sent[0] - data[-1, 0] < 0.011
+    assert sent[0] < data[-1, 0] <= sent[0] + 150 * 0.01 + 1e-9  # one piece (<= 150) more
     assert data.shape[0] == summary["n_samples"] and summary["t_end"] == data[-1, 0]
     np.testing.assert_allclose(data[:, 0], np.arange(data.shape[0]) * 0.01, atol=1e-9)
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["summary.json",
@@ -285,3 +286,29 @@ def test_concurrent_cold_builds_share_one_cache_safely(tmp_path):
 
         want = (lib.with_name(lib.name + ".sha256")).read_text().strip()
         assert hashlib.sha256(lib.read_bytes()).hexdigest() == want
+
+
+def test_a_pole_shape_error_of_a_scenario_names_its_file_and_key(tmp_path, capsys):
+    scen = tmp_path / "poles.toml"
+    scen.write_text('[scenario]\nname = "p"\nduration = 1.0\n[controller]\n'
+                    "tracking_poles = [-5.0, -4.0, -3.0]\n[[controller.path]]\nline = 0.02\n")
+    assert main(["simulate", str(scen), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"{scen}: controller.tracking_poles = [-5.0, -4.0, -3.0]" in err
+
+
+def test_a_failed_figure_write_names_the_figure_not_a_temporary_file(tmp_path, capsys):
+    (tmp_path / "fig3_robot.png").mkdir()  # the figure's place is taken by a folder
+    assert main(["simulate", "paper", "--out", str(tmp_path), "--plot", "--dt", "0.01"]) == 2
+    err = capsys.readouterr().err
+    assert "fig3_robot.png" in err and ".tmp" not in err
+
+
+def test_a_start_state_of_the_wrong_length_is_a_settings_error():
+    from closedchain.errors import ModelError, SettingsError
+    from closedchain.examples import four_bar
+
+    mech = four_bar.mechanism()
+    with pytest.raises(SettingsError, match=r"2 coordinates given, the mechanism has 3") as e:
+        cc.simulate(mech, duration=0.1, q=[1.0, 2.0])
+    assert isinstance(e.value, ModelError)  # handlers of either kind catch it

@@ -137,8 +137,18 @@ def source_fingerprint(*modules: str) -> str:
 
 
 def write_atomic(path: Path, data: bytes | str) -> None:
-    """Write ``data`` to ``path`` atomically (same-folder temp file + rename)."""
+    """Write ``data`` to ``path`` atomically (same-folder temp file + rename).
+
+    An OSError names ``path`` (not the hidden temporary file).
+    """
     path = Path(path)
+    try:
+        _write_atomic(path, data)
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
+
+
+def _write_atomic(path: Path, data: bytes | str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     raw = data.encode() if isinstance(data, str) else data
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")

@@ -35,6 +35,11 @@ class ModelError(ClosedChainError, ValueError):
     """A model that cannot be built or used as asked (e.g. an unreachable point)."""
 
 
+class StartStateError(SettingsError, ModelError):
+    """A start state that does not fit the mechanism (its length, names, values): a run
+    setting, and a mistake about the mechanism, so both kinds of handler catch it."""
+
+
 class KinematicsError(ModelError):
     """A point outside the workspace or a singular configuration.
 

@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 
 from closedchain.descriptor.system import InputAffineSystem
-from closedchain.errors import ModelError
+from closedchain.errors import ModelError, StartStateError
 
 #: the two kinds of constraint equation
 POSITION, VELOCITY = "position", "velocity"
@@ -182,23 +182,23 @@ class Mechanism:
         if value is None:
             if default_zero:
                 return np.zeros(n)
-            raise ModelError(f"{self.name}: give the {what} ({', '.join(names)})")
+            raise StartStateError(f"{self.name}: give the {what} ({', '.join(names)})")
         if isinstance(value, Mapping):
             out = np.zeros(n)
             index = {nm: i for i, nm in enumerate(names)}
             for key, v in value.items():
                 k = self._key_name(key)
                 if k not in index:
-                    raise ModelError(f"{self.name}: '{k}' is not one of the {what} "
+                    raise StartStateError(f"{self.name}: '{k}' is not one of the {what} "
                                      f"({', '.join(names)})")
                 out[index[k]] = _finite(v, f"{what} '{k}'", self.name)
             return out
         arr = np.asarray(value, dtype=float).ravel()
         if arr.size != n:
-            raise ModelError(f"{self.name}: {arr.size} {what} given, the mechanism has {n} "
+            raise StartStateError(f"{self.name}: {arr.size} {what} given, the mechanism has {n} "
                              f"({', '.join(names)})")
         if not np.all(np.isfinite(arr)):
-            raise ModelError(f"{self.name}: the {what} must be finite numbers")
+            raise StartStateError(f"{self.name}: the {what} must be finite numbers")
         return arr
 
     @staticmethod

@@ -43,6 +43,7 @@ from closedchain.simulation.closed_loop import ClosedLoop
 from closedchain.simulation.integrate import (
     Integration,
     Progress,
+    deferred_signals,
     integrate,
     singularity_message,
 )
@@ -314,7 +315,7 @@ def _integrator(cl: ClosedLoop, drive_fn: ca.Function, method: str, rtol: float,
     consts = [ca.DM(np.asarray(cl.fixed[i], float)) for i in sorted(cl.fixed)]
     ode = cl.function("cc_ode")(xz[:n], w, *consts, par[n_theta + 1])
     opts: dict[str, Any] = {"abstol": atol, "reltol": rtol, "max_num_steps": max_steps,
-                            "disable_internal_warnings": True}
+                            "disable_internal_warnings": True, "show_eval_warnings": False}
     if method == "CVODES":
         opts.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
     else:
@@ -361,9 +362,10 @@ def integrate_compiled(
     """
     res = Integration(integrator=f"{method} (SUNDIALS, compiled right-hand side)")
     try:
-        return _integrate_segments(cl, segs, x0, drive, drive_at, res, method=method,
-                                   rtol=rtol, atol=atol, max_rhs=max_rhs, progress=progress,
-                                   subject=subject)
+        with deferred_signals() as signals:
+            return _integrate_segments(cl, segs, x0, drive, drive_at, res, method=method,
+                                       rtol=rtol, atol=atol, max_rhs=max_rhs,
+                                       progress=progress, subject=subject, signals=signals)
     except KeyboardInterrupt as exc:  # SIGINT / SIGTERM: keep the samples so far
         res.interrupt(exc)
         return res
@@ -372,7 +374,8 @@ def integrate_compiled(
 def _integrate_segments(cl: ClosedLoop, segs: list[Segment], x0: np.ndarray,
                         drive: CompiledDrive, drive_at: Callable[[float], np.ndarray],
                         res: Integration, *, method: str, rtol: float, atol: float,
-                        max_rhs: int, progress: Progress, subject: str) -> Integration:
+                        max_rhs: int, progress: Progress, subject: str,
+                        signals: Any = None) -> Integration:
     x = np.array(x0, float)
     max_steps = int(min(max(max_rhs, 1000), 10**9))  # per output interval (CVODES' count)
     for k, seg in enumerate(segs):
@@ -400,11 +403,15 @@ def _integrate_segments(cl: ClosedLoop, segs: list[Segment], x0: np.ndarray,
                     return _runner(cl, drive_fn, method, rtol, atol, rel, max_steps)
 
                 runner = cl.memo(key, build, limit=32)
+                if signals is not None:
+                    signals.check()  # a signal during the chunk before: stop here
                 tw = time.perf_counter()
                 try:
                     xf, qf, counts = runner(x_seg, np.r_[theta, t_a, health_min], x.size, rel.size)
                 except RuntimeError as exc:
                     res.wall += time.perf_counter() - tw
+                    if signals is not None and signals.pending is not None:
+                        signals.check()  # CasADi turned the signal into a failure: stop
                     stop = _Stop(_cvodes_message(exc), t_a)
                     break
                 res.wall += time.perf_counter() - tw

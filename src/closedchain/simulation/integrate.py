@@ -10,9 +10,10 @@ so far are kept.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 from typing import Any
@@ -182,16 +183,64 @@ def integrate(
     res = Integration(integrator=f"{method} (scipy.integrate.solve_ivp)")
     segs = [piece for seg in segs for piece in _pieces(seg)]
     try:
-        _integrate_segments(cl, segs, x0, drive_at, res, method=method, rtol=rtol, atol=atol,
-                            max_rhs=max_rhs, progress=progress, subject=subject, spent=spent)
+        with deferred_signals() as signals:
+            _integrate_segments(cl, segs, x0, drive_at, res, method=method, rtol=rtol,
+                                atol=atol, max_rhs=max_rhs, progress=progress,
+                                subject=subject, spent=spent, signals=signals)
     except KeyboardInterrupt as exc:  # SIGINT / SIGTERM: the segments done so far stay
         res.interrupt(exc)
     return res
 
 
-#: most samples of one solve_ivp call: a longer segment is integrated in pieces, so that
-#: an interrupted run keeps the pieces done (and memory per call stays bounded)
-PIECE_SAMPLES = 20_000
+class _Signals:
+    """The first SIGINT/SIGTERM during a run, recorded (``pending``) to be acted on at
+    the next check point (the end of a piece or a chunk); a second one acts at once."""
+
+    def __init__(self) -> None:
+        self.pending: str | None = None
+
+    def check(self) -> None:
+        if self.pending is not None:
+            from closedchain.errors import Interrupted
+
+            raise Interrupted(self.pending)
+
+
+@contextlib.contextmanager
+def deferred_signals() -> Iterator[_Signals]:
+    """Within: SIGINT and SIGTERM (where Python handles them: the CLI, or SIGINT's default
+    KeyboardInterrupt) are recorded, so that compiled code and the integrator finish the
+    step they are in and the run stops with its samples at the next check point."""
+    import signal
+
+    from closedchain.errors import Interrupted
+
+    state = _Signals()
+    previous: dict[signal.Signals, Any] = {}
+
+    def handler(signum: int, frame: Any) -> None:
+        name = signal.Signals(signum).name
+        if state.pending is None:
+            state.pending = name
+            return
+        raise Interrupted(name)  # a second signal: stop now
+
+    try:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            if callable(signal.getsignal(signum)):
+                previous[signum] = signal.signal(signum, handler)
+    except ValueError:  # not the main thread: signals stay as they are
+        previous.clear()
+    try:
+        yield state
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
+#: most samples of one solve_ivp call: a longer segment is integrated in pieces (growing
+#: from a sixteenth of this), so that an interrupted run keeps the pieces done
+PIECE_SAMPLES = 5_000
 
 
 def _pieces(seg: Segment) -> list[Segment]:
@@ -201,22 +250,28 @@ def _pieces(seg: Segment) -> list[Segment]:
     if n <= PIECE_SAMPLES:
         return [seg]
     out = []
-    for a in range(0, n, PIECE_SAMPLES):
-        b = min(a + PIECE_SAMPLES, n)
+    a, size = 0, PIECE_SAMPLES // 16  # small pieces first: a signal soon after the start
+    while a < n:                      # still finds one done
+        b = min(a + size, n)
+        size = min(2 * size, PIECE_SAMPLES)
         tb = seg.tb if b == n else float(seg.t_keep[b])
         out.append(Segment(seg.index, float(seg.t_keep[a]) if a else seg.ta, tb,
                            seg.t_keep[a:b], seg.last and b == n))
+        a = b
     return out
 
 
 def _integrate_segments(cl: ClosedLoop, segs: list[Segment], x0: np.ndarray,
                         drive_at: Callable[[float], np.ndarray], res: Integration, *,
                         method: str, rtol: float, atol: float, max_rhs: int,
-                        progress: Progress, subject: str, spent: int) -> None:
+                        progress: Progress, subject: str, spent: int,
+                        signals: _Signals | None = None) -> None:
     count = _Counter(max_rhs, progress)
     count.n = spent
     x = np.array(x0, float)
     for seg in segs:
+        if signals is not None:
+            signals.check()
         rhs, event, jac = _segment_functions(cl, seg, drive_at, count)
         if event(seg.ta, x) < 0:  # events only see sign changes: check the segment's start
             res.failure = SimulationError(singularity_message(

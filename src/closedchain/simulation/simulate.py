@@ -25,7 +25,7 @@ import numpy as np
 
 from closedchain import __version__
 from closedchain.analysis import analyze_robot
-from closedchain.errors import KinematicsError, ScenarioError
+from closedchain.errors import KinematicsError, ScenarioError, SettingsError
 from closedchain.feedback.linearization import Output
 from closedchain.feedback.tracking import Tracking, tracking_law
 from closedchain.mechanics.mechanism import Mechanism
@@ -449,9 +449,14 @@ def _simulate_robot(
         t_poles = tuple(ctrl.tracking_poles) if ctrl and ctrl.tracking_poles else None
         jac = method in core.IMPLICIT_METHODS
         key = ("robot", params, repr(outs), c_poles, t_poles, jac)
-        closed_loop, reused = cached_closed_loop(key, lambda: build_closed_loop(
-            params, controller_outputs=outs, coupling_poles=c_poles, tracking_poles=t_poles,
-            jacobian=jac))
+        try:
+            closed_loop, reused = cached_closed_loop(key, lambda: build_closed_loop(
+                params, controller_outputs=outs, coupling_poles=c_poles,
+                tracking_poles=t_poles, jacobian=jac))
+        except SettingsError as exc:  # poles of the scenario: name its file and key
+            if ctrl is None:
+                raise
+            raise SettingsError(f"{src}: controller.{exc}") from None
         build_time = time.perf_counter() - t_b
     else:
         _check_robot_loop(closed_loop, params, ctrl)
