@@ -312,3 +312,66 @@ def test_a_start_state_of_the_wrong_length_is_a_settings_error():
     with pytest.raises(SettingsError, match=r"2 coordinates given, the mechanism has 3") as e:
         cc.simulate(mech, duration=0.1, q=[1.0, 2.0])
     assert isinstance(e.value, ModelError)  # handlers of either kind catch it
+
+
+def test_ctrl_c_during_start_up_is_one_line(monkeypatch, capsys):
+    import closedchain.cli as cli
+
+    def interrupted() -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert main(["simulate", "paper"]) == 130
+    err = capsys.readouterr().err
+    assert err.strip() == "closedchain: interrupted"
+
+
+def test_a_scenario_built_in_python_is_checked():
+    from closedchain.errors import ScenarioError
+    from closedchain.simulation.scenario import ControllerSpec, Scenario
+
+    with pytest.raises(ScenarioError, match="duration=-1.0"):
+        Scenario("x", -1.0)
+    with pytest.raises(ScenarioError, match="torques or a controller, not both"):
+        Scenario("x", 1.0, torques=(0.1, 0.2, 0.3), controller=ControllerSpec())
+    with pytest.raises(ScenarioError, match="ControllerSpec.tracking_poles"):
+        ControllerSpec(tracking_poles=(5.0,))
+
+
+def test_a_pole_count_that_fits_no_chain_is_a_settings_error():
+    from closedchain.errors import SettingsError
+
+    mech = cc.robot_mechanism(cc.default_parameters())
+    with pytest.raises(SettingsError, match=r"coupling_poles = \[-1.0, -2.0, -3.0\] does not "
+                                            "fit a chain of order 2"):
+        cc.simulate(mech, duration=0.1, q=mech.default_state[:6],
+                    coupling_poles=[-1.0, -2.0, -3.0])
+
+
+def test_a_cold_build_keeps_the_working_directory_and_clears_killed_builds(tmp_path,
+                                                                           monkeypatch):
+    import casadi as ca
+
+    from closedchain.descriptor import compile as comp
+
+    monkeypatch.setenv("CLOSEDCHAIN_CACHE", str(tmp_path))
+    stale = tmp_path / "tmpkilledbuild"
+    stale.mkdir()
+    os.utime(stale, (0, 0))  # a build folder left by a killed process, long ago
+    monkeypatch.setattr(os, "chdir", lambda *_: pytest.fail("the build changed directory"))
+    x = ca.SX.sym("x")
+    fn = comp.compile_function(ca.Function("cc_test_cwd", [x], [x + 1.0]))
+    assert isinstance(fn, comp.NativeFunction) and fn(1.0)[0][0] == 2.0
+    assert not stale.exists()
+
+
+def test_a_numerical_failure_exits_3(monkeypatch, capsys, tmp_path):
+    import closedchain.simulation.simulate as sim
+
+    def overflow(*a, **k):
+        raise OverflowError("math range error")
+
+    monkeypatch.setattr(sim, "_simulate_robot", overflow)
+    assert main(["simulate", "free", "--out", str(tmp_path / "o")]) == 3
+    err = capsys.readouterr().err
+    assert "numerical failure" in err and "Traceback" not in err

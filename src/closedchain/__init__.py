@@ -27,9 +27,33 @@ Public API (imported lazily, so ``import closedchain`` is cheap)::
 from __future__ import annotations
 
 from importlib import import_module
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
+
+if TYPE_CHECKING:  # the real types for checkers and editors; loaded lazily at run time
+    from closedchain.analysis import AnalysisReport, analyze, analyze_robot
+    from closedchain.cda.algorithm import ConstraintDynamicsResult, constraint_dynamics
+    from closedchain.descriptor.system import InputAffineSystem
+    from closedchain.feedback.coupling import CouplingFeedback, coupling_feedback
+    from closedchain.feedback.linearization import io_linearization
+    from closedchain.feedback.tracking import Tracking
+    from closedchain.mechanics.consistent import consistent_state
+    from closedchain.mechanics.mechanism import Mechanism
+    from closedchain.model.robot import RobotModel, build_robot, robot_mechanism
+    from closedchain.params import (
+        ArmParameters,
+        RobotParameters,
+        default_parameters,
+        load_parameters,
+        save_parameters,
+    )
+    from closedchain.simulation.core import simulate_mechanism
+    from closedchain.simulation.reference import Arc, Line, Path, QuinticTimeLaw, Reference
+    from closedchain.simulation.results import SimulationResult
+    from closedchain.simulation.scenario import Scenario, get_scenario, load_scenario
+    from closedchain.simulation.simulate import build_closed_loop, simulate
+    from closedchain.simulation.trajectory import Trajectory
 
 _API = {
     "simulate": "closedchain.simulation.simulate",
@@ -71,6 +95,7 @@ __all__ = ["__version__", *_API]
 
 
 def __getattr__(name: str) -> Any:
+    """The public API, imported on first use (``import closedchain`` stays light)."""
     if name in _API:
         return getattr(import_module(_API[name]), name)
     raise AttributeError(f"module 'closedchain' has no attribute {name!r}")

@@ -14,9 +14,13 @@ import os
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from closedchain.params import RobotParameters
+    from closedchain.simulation.scenario import Scenario
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,8 +40,8 @@ class SimulationResult:
     y3 : (N,) or None, commanded prestress output (N m)
     """
 
-    params: Any
-    scenario: Any
+    params: RobotParameters
+    scenario: Scenario
     t: np.ndarray
     q: np.ndarray
     dq: np.ndarray
