@@ -3,11 +3,12 @@
 * random parameter and scenario documents, valid-looking or not: the loaders either
   return a value or raise their one named error (ParameterError / ScenarioError), never
   anything else;
-* random valid robots (2 to 5 arms, random bases on a circle, lengths, masses, inertias,
+* random valid robots (2 to 6 arms, random bases on a circle, lengths, masses, inertias,
   elbows) from random inconsistent starts near home: every constraint residual follows
   the designed law ``e'' + 50 e' + 625 e = 0`` (paper eq. 25 with poles -25), and the
   motion agrees with an independent numpy Lagrange implementation of the same robot
-  (tests/conftest: ``numpy_robot_rhs``).
+  (tests/conftest: ``numpy_robot_rhs``); from a consistent start with a random TCP
+  velocity the torque-free motion keeps its kinetic energy (no potential, no input).
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ def robots(draw) -> RobotParameters:
     """A robot whose arms all reach the centre with margin: bases on a circle of radius
     R around it (random angles), each arm's lengths with l1 + l2 > R + margin and
     |l1 - l2| < R - margin."""
-    n = draw(st.integers(2, 5))
+    n = draw(st.integers(2, 6))
     radius = draw(st.floats(0.25, 0.5))
     gaps = draw(st.lists(st.floats(0.4, 1.0), min_size=n, max_size=n))
     total = sum(gaps)
@@ -96,7 +97,8 @@ def robots(draw) -> RobotParameters:
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(robots(), st.integers(0, 2**31 - 1))
-def test_random_robots_follow_the_residual_law_and_an_independent_model(params, seed):
+def test_random_robots_follow_the_residual_law_an_independent_model_and_keep_energy(params,
+                                                                                   seed):
     from conftest import constraint_jacobian, double_pole_law, numpy_robot_rhs, residuals_from_q
     from scipy.integrate import solve_ivp
 
@@ -129,3 +131,14 @@ def test_random_robots_follow_the_residual_law_and_an_independent_model(params, 
                     atol=1e-13, t_eval=res.t)
     assert ref.success
     assert np.max(np.abs(ref.y.T - res.x)) <= 1e-7
+    # energy: a consistent start (the TCP velocity only) keeps T constant; CVODES' error
+    # at rtol 1e-12 over 0.4 s leaves a drift ~1e-12 (bound 1e-9)
+    free = Scenario(name="random free", duration=0.4, source="random",
+                    start=Start(tcp_velocity=velocity))
+    try:
+        run = cc.simulate(free, params, dt=0.01)
+    except cc.errors.SimulationError:
+        event("stopped: near-singular consistent start")
+        return
+    assert run.consistent_start and run.energy[0] > 0
+    assert run.energy_drift_rel is not None and run.energy_drift_rel <= 1e-9

@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from closedchain.simulation.results import SimulationResult
 
 import numpy as np
 
 from closedchain.cache import write_atomic
 
 
-def animate(result: Any, path: str | Path, *, fps: int = 20, duration: float | None = None,
-            size: float = 4.5) -> Path:
+def animate(result: SimulationResult, path: str | Path, *, fps: int = 20,
+            duration: float | None = None, size: float = 4.5) -> Path:
     """Write a GIF of the robot moving (real time, ``fps`` frames per second)."""
     from PIL import Image
 

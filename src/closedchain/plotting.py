@@ -15,9 +15,17 @@ forces), ``tracking.png`` (outputs against references) and ``sketch.png``
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from closedchain.params import RobotParameters
+    from closedchain.simulation.results import SimulationResult
+    from closedchain.simulation.trajectory import Trajectory
 
 
 class _Figures:
@@ -49,8 +57,8 @@ def _plt() -> type[_Figures]:
     return _Figures
 
 
-def draw_robot(ax: Any, params: Any, q: np.ndarray, *, color: str = "C0", alpha: float = 1.0,
-               label: str | None = None) -> None:
+def draw_robot(ax: Axes, params: RobotParameters, q: np.ndarray, *, color: str = "C0",
+               alpha: float = 1.0, label: str | None = None) -> None:
     """Draw every arm (base, elbow, tip) at the joint angles ``q``."""
     from closedchain.model.kinematics import elbow_position, tip_position
 
@@ -64,7 +72,7 @@ def draw_robot(ax: Any, params: Any, q: np.ndarray, *, color: str = "C0", alpha:
         ax.plot(*base, "ks", ms=6)
 
 
-def fig_robot(result: Any, instants: int = 5):
+def fig_robot(result: SimulationResult, instants: int = 5) -> Figure:
     """Figure 3: the robot at several instants (left) and, zoomed, the tips (right)."""
     plt = _plt()
     fig, (ax, zoom) = plt.subplots(1, 2, figsize=(11, 5.5))
@@ -101,7 +109,7 @@ def fig_robot(result: Any, instants: int = 5):
     return fig
 
 
-def fig_coupling(result: Any):
+def fig_coupling(result: SimulationResult) -> Figure:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
     d = result.tips[:, -1, :] - result.tips[:, 0, :]  # r_ne - r_1e
@@ -117,7 +125,7 @@ def fig_coupling(result: Any):
     return fig
 
 
-def fig_forces(result: Any):
+def fig_forces(result: SimulationResult) -> Figure:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(result.t, result.F[:, 0], label="F1x")
@@ -130,7 +138,7 @@ def fig_forces(result: Any):
     return fig
 
 
-def fig_torques(result: Any):
+def fig_torques(result: SimulationResult) -> Figure:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
     for i in range(result.n_arms):
@@ -144,10 +152,12 @@ def fig_torques(result: Any):
     return fig
 
 
-def fig_tracking(result: Any):
+def fig_tracking(result: SimulationResult) -> Figure:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
     err = result.tracking_error
+    if err is None:
+        raise ValueError("fig_tracking: the run tracks no reference")
     ax.semilogy(result.t, np.maximum(np.abs(err[:, 0]), 1e-16), label="|e_x|")
     ax.semilogy(result.t, np.maximum(np.abs(err[:, 1]), 1e-16), label="|e_y|")
     ax.set_xlabel("t in s")
@@ -158,7 +168,8 @@ def fig_tracking(result: Any):
     return fig
 
 
-def plot_all(result: Any, out_dir: str | Path | None = None, *, dpi: int = 120) -> dict[str, Any]:
+def plot_all(result: SimulationResult, out_dir: str | Path | None = None, *,
+             dpi: int = 120) -> dict[str, Any]:
     """All figures; written as PNG into ``out_dir`` when given (atomically)."""
     figs = {"fig3_robot": fig_robot(result), "fig4_coupling_errors": fig_coupling(result),
             "fig5_joint_forces": fig_forces(result), "torques": fig_torques(result)}
@@ -189,7 +200,7 @@ def _lines(ax: Any, t: np.ndarray, data: np.ndarray, names: Any, ylabel: str,
         ax.legend(fontsize=7, ncol=2)
 
 
-def fig_states(traj: Any):
+def fig_states(traj: Trajectory) -> Figure:
     plt = _plt()
     m = traj.mechanism
     fig, (a, b) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
@@ -199,7 +210,7 @@ def fig_states(traj: Any):
     return fig
 
 
-def fig_constraints(traj: Any):
+def fig_constraints(traj: Trajectory) -> Figure:
     plt = _plt()
     m = traj.mechanism
     fig, (a, b) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
@@ -211,20 +222,23 @@ def fig_constraints(traj: Any):
     return fig
 
 
-def fig_outputs(traj: Any):
+def fig_outputs(traj: Trajectory) -> Figure:
     plt = _plt()
     fig, (a, b) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    outputs, refs, err = traj.outputs, traj.references, traj.tracking_error
+    if outputs is None or refs is None or err is None:
+        raise ValueError("fig_outputs: the run tracks no outputs")
     for k, name in enumerate(traj.output_names):
-        line, = a.plot(traj.t, traj.outputs[:, k], lw=1.2, label=name)
-        a.plot(traj.t, traj.references[:, k], "--", lw=1.0, color=line.get_color())
+        line, = a.plot(traj.t, outputs[:, k], lw=1.2, label=name)
+        a.plot(traj.t, refs[:, k], "--", lw=1.0, color=line.get_color())
     a.set_ylabel("outputs (solid), references (dashed)")
     a.grid(alpha=0.3)
     a.legend(fontsize=7)
-    _lines(b, traj.t, traj.tracking_error, traj.output_names, "|tracking error|", log=True)
+    _lines(b, traj.t, err, traj.output_names, "|tracking error|", log=True)
     return fig
 
 
-def fig_sketch(traj: Any, instants: int = 6):
+def fig_sketch(traj: Trajectory, instants: int = 6) -> Figure:
     """The stick figure of the declared points, projected on the plane of largest extent."""
     plt = _plt()
     m = traj.mechanism
@@ -250,7 +264,7 @@ def fig_sketch(traj: Any, instants: int = 6):
     return fig
 
 
-def plot_mechanism(traj: Any, out_dir: str | Path | None = None, *, dpi: int = 110
+def plot_mechanism(traj: Trajectory, out_dir: str | Path | None = None, *, dpi: int = 110
                    ) -> dict[str, Any]:
     """The figures of any mechanism's run; PNG files in ``out_dir`` when given."""
     figs = {"states": fig_states(traj), "constraints": fig_constraints(traj)}
