@@ -228,3 +228,17 @@ def velocity_product(params: Any, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         acc.append(np.array([-l1 * math.cos(q1) * w1**2 - l2 * math.cos(q2) * w2**2,
                              -l1 * math.sin(q1) * w1**2 - l2 * math.sin(q2) * w2**2]))
     return np.concatenate([acc[i] - acc[n - 1] for i in range(n - 1)])
+
+
+def numpy_mass_matrix(params: Any, q: np.ndarray) -> np.ndarray:
+    """The robot's block-diagonal mass matrix at ``q`` by hand (see numpy_robot_rhs)."""
+    n = params.n_arms
+    me = params.tcp_mass / n
+    mass = np.zeros((2 * n, 2 * n))
+    for i, arm in enumerate(params.arms):
+        (l1, l2), (m1, m2), (th1, th2) = arm.lengths, arm.masses, arm.inertias
+        a = l1 * l2 * (m2 / 2 + me) * np.cos(q[2 * i] - q[2 * i + 1])
+        mass[2 * i: 2 * i + 2, 2 * i: 2 * i + 2] = [
+            [m1 * l1**2 / 4 + th1 + (m2 + me) * l1**2, a],
+            [a, m2 * l2**2 / 4 + th2 + me * l2**2]]
+    return mass

@@ -197,6 +197,7 @@ EPILOG = {
     "reproduce": "example:\n  closedchain reproduce --out out/paper",
     "examples": "example:\n  closedchain examples\n"
     "  closedchain simulate --example four_bar --out out/fb",
+    "workspace": "example:\n  closedchain workspace --resolution 60 --out out/atlas",
 }
 
 

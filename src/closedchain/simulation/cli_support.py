@@ -67,6 +67,15 @@ def add_commands(add: Any) -> None:
     integrator_options(p)
     p.set_defaults(func=cmd_simulate)
 
+    p = add("workspace", "the workspace atlas: where the TCP can go, the conditioning of the "
+            "coupling and decoupling matrices and the torque per newton of TCP force; writes "
+            "workspace.csv and heat maps")
+    p.add_argument("--resolution", metavar="M", type=int, default=None,
+                   help="grid points per axis (default 45: 2025 points)")
+    p.add_argument("--out", metavar="DIR", default="out/workspace",
+                   help="output folder (default out/workspace)")
+    p.set_defaults(func=cmd_workspace)
+
     p = add("examples", "list the gallery of mechanisms (closedchain simulate --example NAME)")
     p.set_defaults(func=cmd_examples)
 
@@ -160,6 +169,30 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
         paths.append(animate(result, out / "robot.gif"))
     _report(result, paths)
+    return 0
+
+
+def cmd_workspace(args: argparse.Namespace) -> int:
+    from closedchain.cli import _params
+    from closedchain.workspace import workspace_atlas
+
+    if args.resolution is not None and not 2 <= args.resolution <= 2000:
+        raise ScenarioError(f"--resolution {args.resolution}: give 2 ... 2000 points per axis")
+    if not str(args.out).strip():
+        raise ScenarioError("--out '': give the name of a folder for the results")
+    atlas = workspace_atlas(_params(args.params), args.resolution)
+    try:
+        paths = atlas.save(Path(args.out))
+    except OSError as exc:
+        raise ScenarioError(f"--out {args.out}: cannot write the results there "
+                            f"({exc.strerror or exc})") from None
+    n = atlas.x.size
+    print(f"workspace: {n} grid points, {int(atlas.reachable.sum())} reachable, "
+          f"{atlas.time_s:.2f} s")
+    for note in atlas.notes:
+        print(f"  note: {note}")
+    for p in paths.values():
+        print(f"  wrote {p}")
     return 0
 
 
