@@ -54,6 +54,7 @@ if TYPE_CHECKING:  # the real types for checkers and editors; loaded lazily at r
     from closedchain.simulation.scenario import Scenario, get_scenario, load_scenario
     from closedchain.simulation.simulate import build_closed_loop, simulate
     from closedchain.simulation.trajectory import Trajectory
+    from closedchain.workspace import Atlas, workspace_atlas
 
 _API = {
     "simulate": "closedchain.simulation.simulate",
@@ -89,6 +90,8 @@ _API = {
     "Scenario": "closedchain.simulation.scenario",
     "get_scenario": "closedchain.simulation.scenario",
     "load_scenario": "closedchain.simulation.scenario",
+    "workspace_atlas": "closedchain.workspace",
+    "Atlas": "closedchain.workspace",
 }
 
 __all__ = ["__version__", *_API]
