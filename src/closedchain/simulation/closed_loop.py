@@ -32,6 +32,7 @@ import casadi as ca
 import numpy as np
 
 from closedchain.descriptor.compile import compile_functions
+from closedchain.errors import ModelError
 from closedchain.feedback.coupling import CouplingFeedback
 from closedchain.feedback.linearization import IOLinearization, hadamard_ratio
 from closedchain.feedback.tracking import TrackingLaw
@@ -200,8 +201,15 @@ def build_closed_loop_of(
     declared: Sequence[str] | None = None,
     jacobian: bool = False,
     model: Any = None,
+    prestress_policy: Any = None,
 ) -> ClosedLoop:
     """Generate and compile the closed loop of ``mech`` under ``feedback`` (and ``tracking``).
+
+    ``prestress_policy`` (a :class:`~closedchain.feedback.prestress.PrestressPolicy`)
+    replaces the reference of the first relative-degree-0 output (the prestress ``y3``)
+    by the policy's value, a function of the state: the drive outputs then also hold
+    ``prestress`` (the value), ``margin`` (the smallest ``s_i tau_i``), ``tau0`` and
+    ``dtau_dy3`` (``tau = tau0 + dtau_dy3 * y3``).
 
     One C library (one compiler run, cached on disk) holds every function: ``cc_rhs``
     (and ``jac_cc_rhs`` with ``jacobian``), ``cc_health``, ``cc_drive_out`` (inputs,
@@ -225,6 +233,12 @@ def build_closed_loop_of(
         ins = [x, lin.w, p, alpha, lin.kappa]
         fixed = {2: s.p_value, 3: feedback.alpha_value, 4: lin.kappa_value}
         tracked = [_tracked_value(lin, u_expr)]
+    policy_parts: list[tuple[str, ca.SX]] = []
+    if prestress_policy is not None:
+        if lin is None:
+            raise ModelError("a prestress policy needs the tracking controller")
+        u_expr, policy_parts = _with_policy(lin, u_expr, prestress_policy)
+        tracked = [_tracked_value(lin, u_expr)]
     xdot = feedback.a_cl + ca.mtimes(feedback.B_cl, u_expr)
     health = health_expr(feedback, lin)
     forces = feedback.r11 + ca.mtimes(feedback.f1, u_expr)
@@ -233,6 +247,8 @@ def build_closed_loop_of(
     drive_layout = {"u": s.n_inputs, "F": s.n_fictitious}
     if tracked:
         drive_layout["y"] = tracked[0].numel()
+    for key, e in policy_parts:
+        drive_layout[key] = e.numel()
     drive_layout["health"] = 1
     state_layout = {"c": s.n_constraints}
     for k, e in zip(names, declared_exprs, strict=True):
@@ -251,7 +267,8 @@ def build_closed_loop_of(
     funs = [
         f_rhs_sx,
         ca.Function("cc_health", ins, [health]),
-        ca.Function("cc_drive_out", ins, [ca.vertcat(u_expr, forces, *tracked, health)]),
+        ca.Function("cc_drive_out", ins, [ca.vertcat(u_expr, forces, *tracked,
+                                                     *(e for _, e in policy_parts), health)]),
         # one function per state output, each evaluated only when asked for
         *(ca.Function(state_function(k), [x, p], [e])
           for k, e in zip(state_layout, [s.c, *flat], strict=True)),
@@ -270,6 +287,37 @@ def build_closed_loop_of(
         compiled={f.name: f for f in compiled}, fixed=fixed, library=library,
         drive_layout=drive_layout, state_layout=state_layout,
     )
+
+
+def _with_policy(lin: IOLinearization, u_expr: ca.SX, policy: Any
+                 ) -> tuple[ca.SX, list[tuple[str, ca.SX]]]:
+    """The inputs with the prestress reference replaced by the policy's value.
+
+    The torques are affine in the prestress reference ``w_p`` (the linearizing control
+    solves a linear system with ``w_p`` on its right-hand side): ``tau0`` is ``u`` at
+    ``w_p = 0``, ``g = du/dw_p`` (exact).
+    """
+    from closedchain.feedback.prestress import backlash_free
+
+    rhos = list(lin.relative_degrees)
+    zero = [j for j, r in enumerate(rhos) if r == 0]
+    if not zero:
+        raise ModelError("a prestress policy needs an output of relative degree 0 (such as "
+                         "y3 = tau1 + tau2 + tau3)")
+    if len(zero) > 1:
+        raise ModelError("the backlash-free policy takes one redundant drive (one output of "
+                         "relative degree 0) for now")
+    start = int(np.cumsum([0, *(r + 1 for r in rhos)])[zero[0]])
+    n_u = u_expr.numel()
+    if len(policy.signs) != n_u:
+        raise ModelError(f"prestress_policy.signs: {len(policy.signs)} signs for {n_u} "
+                         "drives")
+    wp = lin.w[start]
+    tau0 = ca.substitute(u_expr, wp, ca.SX(0))
+    g = ca.substitute(ca.jacobian(u_expr, wp), wp, ca.SX(0))
+    y, margin = backlash_free(tau0, g, policy.signs, policy.margin)
+    u_pol = ca.substitute(u_expr, wp, y)
+    return u_pol, [("prestress", y), ("margin", margin), ("tau0", tau0), ("dtau_dy3", g)]
 
 
 def _tracked_value(lin: IOLinearization, u_expr: ca.SX) -> ca.SX:

@@ -108,7 +108,10 @@ class SimulationResult:
 
     @property
     def y3(self) -> np.ndarray | None:
-        """Commanded prestress output (N m), or None."""
+        """Commanded prestress output (N m), or None (the policy's value where one runs)."""
+        driven = self.trajectory.samples.driven
+        if "prestress" in driven:
+            return driven["prestress"][:, 0]
         refs = self.trajectory.references
         return None if (refs is None or not self.n_extra) else refs[:, 2]
 
@@ -218,6 +221,7 @@ class SimulationResult:
             "consistent_start": self.consistent_start,
             "initial_residual": self.meta.get("initial_residual"),
             "start_tcp_target": self.meta.get("start_tcp_target"),
+            "prestress_policy": self.meta.get("prestress_policy"),
             "max_tracking_error": (None if self.tracking_error is None or not self.t.size
                                    else float(np.max(np.linalg.norm(self.tracking_error,
                                                                     axis=1)))),

@@ -111,6 +111,8 @@ class ControllerSpec:
     tracking_poles: tuple[float, ...] | None = None
     coupling_poles: tuple[float, ...] | None = None
     extra_outputs: tuple[tuple[float, ...], ...] | None = None
+    #: the backlash-free prestress policy (replaces the prestress steps), or None
+    prestress_policy: Any = None
 
     def __post_init__(self) -> None:
         """Frozen all the way down (a built-in scenario cannot be changed by a caller) and
@@ -214,7 +216,8 @@ _KEYS: dict[str, set[str]] = {
     "scenario": {"name", "duration", "description"},
     "start": {"tcp_offset", "tcp_velocity", "angle_offsets_deg", "q", "dq"},
     "input": {"torques"},
-    "controller": {"path", "timing", "prestress", "tracking_poles", "coupling_poles",
+    "controller": {"path", "timing", "prestress", "prestress_policy", "tracking_poles",
+                   "coupling_poles",
                    "extra_outputs"},
     "controller.timing": {"start", "duration"},
     "controller.prestress": {"t", "value"},
@@ -395,10 +398,24 @@ def scenario_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Sc
                 Path.from_spec((0.0, 0.0), path, where=f"{source}: controller.path")
             except ScenarioError as exc:
                 col.add(str(exc))
+        policy = None
+        if "prestress_policy" in ct:
+            from closedchain.feedback.prestress import PrestressPolicy
+
+            spec = ct["prestress_policy"]
+            if not isinstance(spec, dict):
+                col.add("controller.prestress_policy: must be a table "
+                        "([controller.prestress_policy])")
+            else:
+                try:
+                    policy = PrestressPolicy.from_spec(spec, "controller.prestress_policy")
+                except ScenarioError as exc:
+                    col.add(str(exc))
         controller = ControllerSpec(
             path=tuple(path),
             timing=(t0 or 0.0, td or 1.0),
             prestress=tuple(sorted(steps)),
+            prestress_policy=policy,
             tracking_poles=poles.get("tracking_poles"),
             coupling_poles=poles.get("coupling_poles"),
             extra_outputs=extra,
@@ -432,6 +449,9 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
             "tracking_poles": list(c.tracking_poles) if c.tracking_poles else None,
             "coupling_poles": list(c.coupling_poles) if c.coupling_poles else None,
             "extra_outputs": [list(r) for r in c.extra_outputs] if c.extra_outputs else None,
+            "prestress_policy": None if c.prestress_policy is None else {
+                "kind": c.prestress_policy.kind, "margin": c.prestress_policy.margin,
+                "signs": list(c.prestress_policy.signs), "strict": c.prestress_policy.strict},
         }
     return out
 

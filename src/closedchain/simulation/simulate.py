@@ -62,6 +62,7 @@ def build_closed_loop(
     coupling_poles: tuple[float, ...] | None = None,
     tracking_poles: tuple[float, ...] | None = None,
     jacobian: bool = False,
+    prestress_policy: Any = None,
 ) -> ClosedLoop:
     """The robot's compiled closed loop: analysis at home, feedback, controller on N.
 
@@ -93,7 +94,8 @@ def build_closed_loop(
             )
     cl = build_closed_loop_of(mech, fb, law, declared=("tips", "x_tcp", "y_tcp",
                                                        "kinetic_energy"),
-                              jacobian=jacobian, model=model)
+                              jacobian=jacobian, model=model,
+                              prestress_policy=prestress_policy)
     object.__setattr__(cl, "build_time_s", time.perf_counter() - t0)
     return cl
 
@@ -448,11 +450,12 @@ def _simulate_robot(
         c_poles = tuple(ctrl.coupling_poles) if ctrl and ctrl.coupling_poles else None
         t_poles = tuple(ctrl.tracking_poles) if ctrl and ctrl.tracking_poles else None
         jac = method in core.IMPLICIT_METHODS
-        key = ("robot", params, repr(outs), c_poles, t_poles, jac)
+        policy = ctrl.prestress_policy if ctrl is not None else None
+        key = ("robot", params, repr(outs), c_poles, t_poles, jac, policy)
         try:
             closed_loop, reused = cached_closed_loop(key, lambda: build_closed_loop(
                 params, controller_outputs=outs, coupling_poles=c_poles,
-                tracking_poles=t_poles, jacobian=jac))
+                tracking_poles=t_poles, jacobian=jac, prestress_policy=policy))
         except SettingsError as exc:  # poles of the scenario: name its file and key
             if ctrl is None:
                 raise
@@ -496,7 +499,49 @@ def _simulate_robot(
               "scenario": scenario_to_dict(sc), "start_tcp_target": list(map(float, prep.p_s)),
               "initial_residual": traj.initial_residual},
     )
+    policy = ctrl.prestress_policy if ctrl is not None else None
+    if policy is not None and traj.t.size:
+        report = policy_report(traj, policy)
+        result.meta["prestress_policy"] = report
+        if report["infeasible_from_s"] is not None:
+            msg = (f"{src}: no prestress keeps every drive at margin {policy.margin:g} N m "
+                   f"from t = {report['infeasible_from_s']:.6g} s (best margin there "
+                   f"{report['best_margin_there']:.3g} N m)")
+            if policy.strict and integ.failure is None:
+                from closedchain.errors import SimulationError
+
+                integ.failure = SimulationError(msg, t=report["infeasible_from_s"])
+            else:
+                traj.settings["notes"].append(msg)
     if integ.failure is not None:
         integ.failure.partial = result
         raise integ.failure
     return result
+
+
+def policy_report(traj: Trajectory, policy: Any) -> dict[str, Any]:
+    """What the backlash-free policy achieved over a run, against the constant prestress
+    that meets the same margin (from ``tau = tau0 + g y3`` at every sample)."""
+    d = traj.samples.driven
+    tau, margin = traj.inputs, d["margin"][:, 0]
+    tau0, g = d["tau0"], d["dtau_dy3"]
+    s = np.asarray(policy.signs)
+    k, h = tau0 * s, g * s
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = (policy.margin - k) / h
+    lo = np.max(np.where(h > 0, bound, -np.inf), axis=1)
+    hi = np.min(np.where(h < 0, bound, np.inf), axis=1)
+    bad = np.flatnonzero(margin < policy.margin - 1e-9)
+    lo_c, hi_c = float(np.max(lo)), float(np.min(hi))
+    constant = None if lo_c > hi_c else float(min(max(0.0, lo_c), hi_c))
+    peak_const = (None if constant is None
+                  else float(np.max(np.abs(tau0 + g * constant))))
+    return {
+        "kind": policy.kind, "margin": policy.margin, "signs": list(policy.signs),
+        "min_signed_torque": float(np.min(tau * s)),
+        "peak_abs_torque": float(np.max(np.abs(tau))),
+        "constant_prestress": constant,
+        "peak_abs_torque_constant": peak_const,
+        "infeasible_from_s": float(traj.t[bad[0]]) if bad.size else None,
+        "best_margin_there": float(margin[bad[0]]) if bad.size else None,
+    }
