@@ -91,3 +91,24 @@ def test_the_cli_writes_the_atlas(tmp_path, capsys):
         assert (tmp_path / f"workspace_{name}.png").stat().st_size > 1000
     assert main(["workspace", "--resolution", "1", "--out", str(tmp_path)]) == 2
     assert "--resolution 1" in capsys.readouterr().err
+
+
+def test_simulate_warns_before_a_run_whose_path_passes_near_a_singular_region(monkeypatch):
+    """The same measures as the atlas along the path: S3 stays far from any singular
+    region (no note); with the threshold lowered below S3's own conditioning the note
+    names the matrix, s and the segment, where the condition number is largest."""
+    import closedchain.workspace as ws
+    from closedchain.simulation import loop_cache
+
+    loop_cache.clear()
+    res = cc.simulate("paper", dt=0.01)
+    assert not [n for n in res.settings["notes"] if "singular region" in n]
+    monkeypatch.setattr(ws, "PATH_COND_WARN", 5.0)
+    loop_cache.clear()
+    from closedchain.simulation import simulate as sim
+
+    sim._PREPARED.clear()
+    res = cc.simulate("paper", dt=0.01)
+    notes = [n for n in res.settings["notes"] if "singular region" in n]
+    assert notes and "J M^-1 J^T" in notes[0] and "segment" in notes[0] and "s = " in notes[0]
+    sim._PREPARED.clear()

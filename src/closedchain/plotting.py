@@ -168,6 +168,27 @@ def fig_tracking(result: SimulationResult) -> Figure:
     return fig
 
 
+def fig_prestress(policy: SimulationResult, fixed: SimulationResult) -> Figure:
+    """The drive torques under the backlash-free policy against a fixed prestress run,
+    with the policy's margin band (the same motion: the prestress is internal)."""
+    plt = _plt()
+    fig, (a, b) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for ax, res, title in ((a, fixed, "fixed prestress"), (b, policy, "backlash-free policy")):
+        for i in range(res.tau.shape[1]):
+            ax.plot(res.t, res.tau[:, i], lw=1.2, label=f"tau{i + 1}")
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_ylabel("N m")
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+    rep = policy.meta.get("prestress_policy") or {}
+    if rep:
+        for sign in set(rep.get("signs", [])):
+            b.axhline(sign * rep["margin"], color="r", lw=0.8, ls="--")
+    a.legend(fontsize=7, ncol=3)
+    b.set_xlabel("t in s")
+    return fig
+
+
 def plot_all(result: SimulationResult, out_dir: str | Path | None = None, *,
              dpi: int = 120) -> dict[str, Any]:
     """All figures; written as PNG into ``out_dir`` when given (atomically)."""

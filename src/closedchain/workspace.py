@@ -239,6 +239,48 @@ def workspace_atlas(params: RobotParameters | None = None, resolution: int | Non
     return Atlas(params, px, py, ok, cond_c, cond_d, tpf, m, time.perf_counter() - t0, notes)
 
 
+#: a path point counts as near a singular region where a condition number exceeds this
+#: (the health watch stops a run near 1e6; this warns two decades earlier)
+PATH_COND_WARN = 1e4
+
+
+def path_warnings(cl: Any, reference: Any, n: int = 400) -> list[str]:
+    """Warnings for a reference path that passes near a singular region: the condition
+    numbers of ``J M^-1 J^T`` and of the decoupling matrix at rest at ``n`` points along
+    the path (the same measures as the atlas), naming the path segment and ``s``."""
+    import casadi as ca
+
+    params = cl.model.params if cl.model is not None else None
+    if params is None or reference is None:
+        return []
+    path = reference.path
+    s_grid = np.linspace(0.0, path.length, n)
+    pts = path.points(s_grid)
+    q, ok = arm_angles(params, pts[:, 0], pts[:, 1])
+    if not ok.all():
+        return []  # the workspace check names unreachable points itself
+    x = np.zeros((n, 4 * params.n_arms))
+    x[:, : 2 * params.n_arms] = q
+    fb = cl.feedback
+    s = fb.system
+    conds = [("coupling matrix J M^-1 J^T", _batched_cond(_mapped(
+        ca.Function("mb1", [s.x, s.p], [fb.MB1]), n, [x.T, s.p_value], fb.MB1.shape)))]
+    lin = cl.controller
+    if lin is not None:
+        fd = ca.Function("d", [s.x, lin.w, s.p, fb.alpha, lin.kappa], [lin.D])
+        w = np.zeros((lin.w.numel(), n))
+        conds.append(("decoupling matrix", _batched_cond(_mapped(
+            fd, n, [x.T, w, s.p_value, fb.alpha_value, lin.kappa_value], lin.D.shape))))
+    out = []
+    for what, cond in conds:
+        k = int(np.nanargmax(cond))
+        if cond[k] > PATH_COND_WARN:
+            out.append(f"the path passes near a singular region: the {what} has condition "
+                       f"number {cond[k]:.3g} at s = {s_grid[k]:.4g} m (segment "
+                       f"{path.segment_of(s_grid[k])}); the run may stop there")
+    return out
+
+
 def _decoupling(params: RobotParameters, x: np.ndarray, notes: list[str]) -> np.ndarray:
     import casadi as ca
 

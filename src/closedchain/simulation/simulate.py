@@ -475,6 +475,11 @@ def _simulate_robot(
         assert prep.reference is not None
         drive = RobotReferenceDrive(prep.reference, prep.steps, cl.tracking.n_reference)
         breaks += list(prep.reference.breakpoints)
+        if not reused:  # the path checked once per closed loop and reference
+            from closedchain.workspace import path_warnings
+
+            prep.notes.extend(f"{src}: {w}" for w in path_warnings(cl, prep.reference)
+                              if f"{src}: {w}" not in prep.notes)
     segs = seg_mod.segments(sc.duration, dt, breaks)
     prog = Progress(progress, sc.duration)
     max_rhs = MAX_RHS_EVALUATIONS if max_rhs_evaluations is None else int(max_rhs_evaluations)
