@@ -108,3 +108,34 @@ def test_the_policy_is_read_from_a_scenario_file():
     with pytest.raises(cc.errors.ScenarioError,
                        match=r"(?s)p.toml.*controller.prestress_policy.signs"):
         scenario_from_dict(bad, source="p.toml")
+
+
+def test_several_redundant_drives_solve_the_qp_exactly():
+    """Four arms, two extra outputs: at sampled times the policy's torques against an
+    independent numerical solution of the same QP (scipy's SLSQP) from the samples'
+    tau = tau0 + G y; the margin holds everywhere and the motion is the unprestressed
+    one."""
+    from scipy.optimize import minimize
+
+    params = cc.default_parameters(4)
+    spec = {"scenario": {"name": "four", "duration": 0.6},
+            "start": {"tcp_offset": [-0.06, -0.05]},
+            "controller": {"path": [{"line": 0.03}], "timing": {"start": 0.1, "duration": 0.4},
+                           "extra_outputs": [[1, 1, 1, 1], [1, -1, 1, -1]],
+                           "prestress_policy": {"margin": 0.3, "signs": [-1, -1, -1, -1]}}}
+    res = cc.simulate(scenario_from_dict(spec), params)
+    free_spec = {**spec, "controller": {k: v for k, v in spec["controller"].items()
+                                        if k != "prestress_policy"}}
+    free = cc.simulate(scenario_from_dict(free_spec), params, prestress=False)
+    signs = -np.ones(4)
+    assert np.min(res.tau * signs) >= 0.3 - 1e-9
+    assert np.max(np.abs(res.q - free.q)) <= 1e-8
+    d = res.trajectory.samples.driven
+    for k in range(0, res.t.size, 20):
+        tau0 = d["tau0"][k]
+        g = d["dtau_dy3"][k].reshape(2, 4).T
+        cons = {"type": "ineq", "fun": lambda y, tau0=tau0, g=g: signs * (tau0 + g @ y) - 0.3}
+        ref = minimize(lambda y, tau0=tau0, g=g: np.sum((tau0 + g @ y) ** 2), np.zeros(2),
+                       constraints=[cons], method="SLSQP", options={"ftol": 1e-14})
+        assert ref.success
+        np.testing.assert_allclose(res.tau[k], tau0 + g @ ref.x, rtol=0, atol=1e-5)

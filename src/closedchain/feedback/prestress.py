@@ -114,3 +114,65 @@ def backlash_free(tau0: ca.SX, g: ca.SX, signs: Sequence[float], margin: float
             best_val = ca.fmax(best_val, val)
     y = ca.if_else(lo <= hi, y_clip, best_y)
     return y, worst(y)
+
+
+def backlash_free_many(tau0: ca.SX, g: ca.SX, signs: Sequence[float], margin: float
+                       ) -> tuple[ca.SX, ca.SX]:
+    """``(y, achieved margin)`` for ``tau = tau0 + G y`` with several redundant drives.
+
+    The convex QP ``min ||tau0 + G y||^2`` subject to ``s_i tau_i >= margin`` is solved
+    exactly by enumerating the active sets of at most ``m = len(y)`` constraints: each
+    gives the equality-constrained least-squares point; the feasible one with the smallest
+    objective is the optimum (the optimum is the stationary point of its own active set).
+    Where none is feasible, the best achievable margin ``max_y min_i s_i tau_i`` is the
+    linear programme's vertex among the sets of ``m + 1`` constraints held equal.
+    """
+    import itertools
+
+    n, m = tau0.numel(), g.shape[1]
+    s = ca.DM(list(signs))
+    rows = [s[i] * g[i, :] for i in range(n)]  # s_i G_i y >= margin - s_i tau0_i
+    rhs = [margin - s[i] * tau0[i] for i in range(n)]
+
+    def margins(y: ca.SX) -> ca.SX:
+        return ca.vertcat(*[s[i] * (tau0[i] + ca.mtimes(g[i, :], y)) for i in range(n)])
+
+    best_y, best_obj = ca.SX.zeros(m), ca.SX(_BIG)
+    for size in range(0, m + 1):
+        for act in itertools.combinations(range(n), size):
+            # KKT of min ||tau0 + G y||^2 with rows act held at equality
+            kkt = ca.SX.zeros(m + size, m + size)
+            kkt[:m, :m] = ca.mtimes(g.T, g)
+            b = ca.SX.zeros(m + size)
+            b[:m] = -ca.mtimes(g.T, tau0)
+            for r, i in enumerate(act):
+                kkt[m + r, :m] = rows[i]
+                kkt[:m, m + r] = rows[i].T
+                b[m + r] = rhs[i]
+            det = ca.det(kkt)
+            sol = ca.solve(kkt + ca.if_else(det == 0, 1.0, 0.0) * ca.SX.eye(m + size), b)
+            y = sol[:m]
+            feasible = ca.logic_and(det != 0, ca.mmin(margins(y)) >= margin - 1e-12)
+            obj = ca.if_else(feasible, ca.sumsqr(tau0 + ca.mtimes(g, y)), _BIG)
+            better = obj < best_obj
+            best_y = ca.if_else(better, y, best_y)
+            best_obj = ca.fmin(best_obj, obj)
+    found = best_obj < _BIG / 2
+    # the best achievable margin: vertices of max t s.t. s_i tau_i(y) >= t
+    lp_y, lp_t = ca.SX.zeros(m), ca.SX(-_BIG)
+    for act in itertools.combinations(range(n), m + 1):
+        a = ca.SX.zeros(m + 1, m + 1)
+        c = ca.SX.zeros(m + 1)
+        for r, i in enumerate(act):
+            a[r, :m] = rows[i]
+            a[r, m] = -1.0
+            c[r] = -s[i] * tau0[i]
+        det = ca.det(a)
+        sol = ca.solve(a + ca.if_else(det == 0, 1.0, 0.0) * ca.SX.eye(m + 1), c)
+        y, t = sol[:m], sol[m]
+        ok = ca.logic_and(det != 0, ca.mmin(margins(y)) >= t - 1e-12)
+        better = ca.logic_and(ok, t > lp_t)
+        lp_y = ca.if_else(better, y, lp_y)
+        lp_t = ca.if_else(better, t, lp_t)
+    y = ca.if_else(found, best_y, lp_y)
+    return y, ca.mmin(margins(y))

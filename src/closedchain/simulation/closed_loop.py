@@ -297,27 +297,28 @@ def _with_policy(lin: IOLinearization, u_expr: ca.SX, policy: Any
     solves a linear system with ``w_p`` on its right-hand side): ``tau0`` is ``u`` at
     ``w_p = 0``, ``g = du/dw_p`` (exact).
     """
-    from closedchain.feedback.prestress import backlash_free
+    from closedchain.feedback.prestress import backlash_free, backlash_free_many
 
     rhos = list(lin.relative_degrees)
     zero = [j for j, r in enumerate(rhos) if r == 0]
     if not zero:
         raise ModelError("a prestress policy needs an output of relative degree 0 (such as "
                          "y3 = tau1 + tau2 + tau3)")
-    if len(zero) > 1:
-        raise ModelError("the backlash-free policy takes one redundant drive (one output of "
-                         "relative degree 0) for now")
-    start = int(np.cumsum([0, *(r + 1 for r in rhos)])[zero[0]])
+    starts = np.cumsum([0, *(r + 1 for r in rhos)])
     n_u = u_expr.numel()
     if len(policy.signs) != n_u:
         raise ModelError(f"prestress_policy.signs: {len(policy.signs)} signs for {n_u} "
                          "drives")
-    wp = lin.w[start]
-    tau0 = ca.substitute(u_expr, wp, ca.SX(0))
-    g = ca.substitute(ca.jacobian(u_expr, wp), wp, ca.SX(0))
-    y, margin = backlash_free(tau0, g, policy.signs, policy.margin)
+    wp = ca.vertcat(*[lin.w[int(starts[j])] for j in zero])
+    tau0 = ca.substitute(u_expr, wp, ca.SX.zeros(wp.numel()))
+    g = ca.substitute(ca.jacobian(u_expr, wp), wp, ca.SX.zeros(wp.numel()))
+    if len(zero) == 1:  # one redundant drive: the clipped scalar in closed form
+        y, margin = backlash_free(tau0, g, policy.signs, policy.margin)
+    else:  # several: the exact active-set solution of the small QP
+        y, margin = backlash_free_many(tau0, g, policy.signs, policy.margin)
     u_pol = ca.substitute(u_expr, wp, y)
-    return u_pol, [("prestress", y), ("margin", margin), ("tau0", tau0), ("dtau_dy3", g)]
+    return u_pol, [("prestress", y), ("margin", margin), ("tau0", tau0),
+                   ("dtau_dy3", ca.reshape(g, g.numel(), 1))]
 
 
 def _tracked_value(lin: IOLinearization, u_expr: ca.SX) -> ca.SX:

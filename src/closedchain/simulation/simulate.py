@@ -531,22 +531,23 @@ def policy_report(traj: Trajectory, policy: Any) -> dict[str, Any]:
     tau, margin = traj.inputs, d["margin"][:, 0]
     tau0, g = d["tau0"], d["dtau_dy3"]
     s = np.asarray(policy.signs)
+    bad = np.flatnonzero(margin < policy.margin - 1e-9)
+    common = {
+        "kind": policy.kind, "margin": policy.margin, "signs": list(policy.signs),
+        "min_signed_torque": float(np.min(tau * s)),
+        "peak_abs_torque": float(np.max(np.abs(tau))),
+        "infeasible_from_s": float(traj.t[bad[0]]) if bad.size else None,
+        "best_margin_there": float(margin[bad[0]]) if bad.size else None,
+    }
+    if g.shape[1] != tau0.shape[1]:  # several redundant drives: no scalar comparison
+        return {**common, "constant_prestress": None, "peak_abs_torque_constant": None}
     k, h = tau0 * s, g * s
     with np.errstate(divide="ignore", invalid="ignore"):
         bound = (policy.margin - k) / h
     lo = np.max(np.where(h > 0, bound, -np.inf), axis=1)
     hi = np.min(np.where(h < 0, bound, np.inf), axis=1)
-    bad = np.flatnonzero(margin < policy.margin - 1e-9)
     lo_c, hi_c = float(np.max(lo)), float(np.min(hi))
     constant = None if lo_c > hi_c else float(min(max(0.0, lo_c), hi_c))
     peak_const = (None if constant is None
                   else float(np.max(np.abs(tau0 + g * constant))))
-    return {
-        "kind": policy.kind, "margin": policy.margin, "signs": list(policy.signs),
-        "min_signed_torque": float(np.min(tau * s)),
-        "peak_abs_torque": float(np.max(np.abs(tau))),
-        "constant_prestress": constant,
-        "peak_abs_torque_constant": peak_const,
-        "infeasible_from_s": float(traj.t[bad[0]]) if bad.size else None,
-        "best_margin_there": float(margin[bad[0]]) if bad.size else None,
-    }
+    return {**common, "constant_prestress": constant, "peak_abs_torque_constant": peak_const}
