@@ -270,3 +270,27 @@ def test_syntax_error_reports_the_line(tmp_path):
         """))
     with pytest.raises(ScenarioError, match=r"syntax\.toml: TOML syntax error.*line 4"):
         load_scenario(f)
+
+
+# --------------------------------------------------------------------------- file form
+@pytest.mark.parametrize("name", ["free", "torque", "paper"])
+def test_a_builtin_scenario_shown_as_a_file_reads_back_equal(name, tmp_path, capsys):
+    """`closedchain scenario show NAME` prints the scenario-file layout; the file reads
+    back to the same scenario and runs the same trajectory."""
+    import tomllib
+
+    import closedchain as cc
+    from closedchain.cli import main
+    from closedchain.simulation.scenario import get_scenario, load_scenario
+
+    assert main(["scenario", "show", name]) == 0
+    text = capsys.readouterr().out
+    tomllib.loads(text)  # valid TOML
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    back, orig = load_scenario(path), get_scenario(name)
+    for key in ("name", "duration", "start", "torques", "controller", "description"):
+        assert getattr(back, key) == getattr(orig, key), key
+    a = cc.simulate(str(path), dt=0.01)
+    b = cc.simulate(name, dt=0.01)
+    np.testing.assert_array_equal(a.q, b.q)

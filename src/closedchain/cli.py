@@ -198,6 +198,7 @@ EPILOG = {
     "examples": "example:\n  closedchain examples\n"
     "  closedchain simulate --example four_bar --out out/fb",
     "workspace": "example:\n  closedchain workspace --resolution 60 --out out/atlas",
+    "scenario": "example:\n  closedchain scenario show paper > my_paper.toml",
 }
 
 

@@ -76,6 +76,11 @@ def add_commands(add: Any) -> None:
                    help="output folder (default out/workspace)")
     p.set_defaults(func=cmd_workspace)
 
+    p = add("scenario", "print a scenario (built-in name or file) in the scenario-file layout")
+    p.add_argument("action", choices=("show",), help="show: print it as TOML")
+    p.add_argument("name", metavar="NAME", help="free, torque, paper or a scenario file")
+    p.set_defaults(func=cmd_scenario)
+
     p = add("examples", "list the gallery of mechanisms (closedchain simulate --example NAME)")
     p.set_defaults(func=cmd_examples)
 
@@ -169,6 +174,15 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
         paths.append(animate(result, out / "robot.gif"))
     _report(result, paths)
+    return 0
+
+
+def cmd_scenario(args: argparse.Namespace) -> int:
+    from closedchain.simulation.scenario import dumps_scenario, get_scenario
+
+    if args.params:
+        raise ScenarioError("scenario show: --params is for the robot, not the scenario")
+    sys.stdout.write(dumps_scenario(get_scenario(args.name)))
     return 0
 
 

@@ -455,3 +455,44 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
         }
     return out
 
+
+
+def scenario_file_dict(sc: Scenario) -> dict[str, Any]:
+    """The scenario in the scenario-file layout (the module text): what
+    ``scenario_from_dict`` reads back to an equal scenario, and what a file would say."""
+    doc: dict[str, Any] = {"scenario": {"name": sc.name, "duration": sc.duration}}
+    if sc.description:
+        doc["scenario"]["description"] = sc.description
+    start = {k: list(v) for k, v in sc.start.__dict__.items() if v is not None}
+    if start:
+        doc["start"] = start
+    if sc.torques is not None:
+        doc["input"] = {"torques": list(sc.torques)}
+    c = sc.controller
+    if c is not None:
+        ct: dict[str, Any] = {
+            "path": [dict(seg) for seg in c.path],
+            "timing": {"start": c.timing[0], "duration": c.timing[1]},
+        }
+        if c.prestress:
+            ct["prestress"] = [{"t": t, "value": v} for t, v in c.prestress]
+        for key in ("tracking_poles", "coupling_poles"):
+            if getattr(c, key) is not None:
+                ct[key] = list(getattr(c, key))
+        if c.extra_outputs is not None:
+            ct["extra_outputs"] = [list(r) for r in c.extra_outputs]
+        if c.prestress_policy is not None:
+            pol = c.prestress_policy
+            ct["prestress_policy"] = {"kind": pol.kind, "margin": pol.margin,
+                                      "signs": list(pol.signs), "strict": pol.strict}
+        doc["controller"] = ct
+    return doc
+
+
+def dumps_scenario(sc: Scenario) -> str:
+    """The scenario as a TOML scenario file (``closedchain scenario show NAME``)."""
+    import tomli_w
+
+    head = (f"# scenario '{sc.name}' in the scenario-file layout"
+            + (f" ({sc.source})" if sc.source else " (built in)") + "\n")
+    return head + tomli_w.dumps(scenario_file_dict(sc))
