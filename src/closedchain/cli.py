@@ -199,6 +199,7 @@ EPILOG = {
     "  closedchain simulate --example four_bar --out out/fb",
     "workspace": "example:\n  closedchain workspace --resolution 60 --out out/atlas",
     "scenario": "example:\n  closedchain scenario show paper > my_paper.toml",
+    "sweep": "example:\n  closedchain sweep study.toml --workers 2 --out out/study",
 }
 
 

@@ -76,6 +76,19 @@ def add_commands(add: Any) -> None:
                    help="output folder (default out/workspace)")
     p.set_defaults(func=cmd_workspace)
 
+    p = add("sweep", "run a study over parameter and scenario values (a sweep file) on Dask, "
+            "locally or on a cluster; writes runs.csv")
+    p.add_argument("sweep_file", metavar="SWEEP.toml")
+    p.add_argument("--out", metavar="DIR", default="out/sweep",
+                   help="output folder (default out/sweep); a rerun skips the runs done")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a Dask scheduler (tcp://HOST:PORT); default: a local cluster")
+    p.add_argument("--workers", metavar="N", type=int, default=None,
+                   help="local worker processes (default: the core count)")
+    p.add_argument("--dt", type=_positive_float, default=1e-3,
+                   help="output sample period in s (default 0.001)")
+    p.set_defaults(func=cmd_sweep)
+
     p = add("scenario", "print a scenario (built-in name or file) in the scenario-file layout")
     p.add_argument("action", choices=("show",), help="show: print it as TOML")
     p.add_argument("name", metavar="NAME", help="free, torque, paper or a scenario file")
@@ -175,6 +188,28 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         paths.append(animate(result, out / "robot.gif"))
     _report(result, paths)
     return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from closedchain.sweep import load_sweep, run_sweep
+
+    if args.params:
+        raise ScenarioError("sweep: give the base parameter file in the sweep file "
+                            "(sweep.params)")
+    if args.workers is not None and args.workers < 1:
+        raise ScenarioError(f"--workers {args.workers}: at least 1")
+    sweep = load_sweep(args.sweep_file)
+    rows = run_sweep(sweep, Path(args.out), scheduler=args.scheduler, workers=args.workers,
+                     dt=args.dt)
+    ok = sum(1 for r in rows if r["status"] == "ok")
+    failed = len(rows) - ok
+    resumed = sum(1 for r in rows if r.get("resumed"))
+    line = f"{ok} of {len(rows)} runs ok"
+    if resumed:
+        line += f" ({resumed} from an earlier sweep)"
+    print(line + (f", {failed} failed: see {Path(args.out) / 'runs.csv'}" if failed else "")
+          + f"; wrote {Path(args.out) / 'runs.csv'}")
+    return 0 if not failed else 3
 
 
 def cmd_scenario(args: argparse.Namespace) -> int:

@@ -304,6 +304,9 @@ def _integrate_segments(cl: ClosedLoop, segs: list[Segment], x0: np.ndarray,
         res.nfev += sol.nfev
         res.njev += sol.njev
         res.nlu += sol.nlu
+        # solve_ivp leaves lists where it fails before the first sample
+        sol.t = np.atleast_1d(np.asarray(sol.t, float))
+        sol.y = np.asarray(sol.y, float).reshape(x.size, sol.t.size)
         keep = min(sol.t.size, seg.t_keep.size)
         res.t.append(sol.t[:keep])
         res.x.append(sol.y[:, :keep].T)
