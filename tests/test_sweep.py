@@ -56,6 +56,11 @@ def test_a_local_sweep_equals_the_single_runs_and_resumes(tmp_path, capsys):
         want = _single(float(r["input.torques[0]"]), float(r["robot.tcp_mass"]))
         assert float(r["max_abs_F"]) == pytest.approx(want, rel=1e-9)
     assert "4 of 4 runs ok" in capsys.readouterr().out
+    assert (tmp_path / "o" / "sweep.png").stat().st_size > 1000
+    import json
+
+    summary = json.loads((tmp_path / "o" / "runs" / "0" / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["n_samples"] == 61
     assert main(["sweep", str(spec), "--out", str(tmp_path / "o"), "--workers", "1",
                  "--dt", "0.01"]) == 0
     assert "4 from an earlier sweep" in capsys.readouterr().out

@@ -219,6 +219,7 @@ def run_one(sdoc: dict[str, Any], pdoc: dict[str, Any], run: int, dt: float) -> 
         params = parameters_from_dict(pdoc, source=f"run {run}")
         sc = scenario_from_dict(sdoc, source=f"run {run}")
         res = cast("SimulationResult", cc.simulate(sc, params, dt=dt))
+        row["summary"] = res.summary()
         row.update(wall_time_s=res.stats["wall_time_s"],
                    max_constraint_residual=res.max_constraint_residual,
                    max_abs_tau=float(np.max(np.abs(res.tau))),
@@ -264,19 +265,33 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
             futures.append(client.submit(run_one, sdoc, pdoc, i, dt, pure=False))
         try:
             index = {fut.key: i for fut, i in zip(futures, todo, strict=True)}
+            bar = None
+            if progress and futures:
+                from tqdm import tqdm
+
+                bar = tqdm(total=len(futures), unit="run", leave=False, delay=1.0)
             for fut in as_completed(futures):
                 try:
                     row = fut.result()
                 except Exception as exc:  # noqa: BLE001 - a worker lost, a pickling error
                     row = {"run": index[fut.key], "worker": "", "status": "error",
                            "message": f"{type(exc).__name__}: {exc}"[:300]}
+                summary = row.pop("summary", None)
+                if summary is not None:
+                    write_atomic(out / "runs" / str(row["run"]) / "summary.json",
+                                 json.dumps(summary, indent=2, default=str) + "\n")
                 rows[row["run"]] = row
+                if bar is not None:
+                    bar.update(1)
+            if bar is not None:
+                bar.close()
         except KeyboardInterrupt:
             for fut in futures:
                 fut.cancel()
             raise
         finally:
             _write(out / "runs.csv", sweep, plan, rows)
+            _figure(out / "sweep.png", sweep, plan, rows)
     finally:
         client.close()
         if cluster is not None:
@@ -324,3 +339,36 @@ def _write(path: Path, sweep: Sweep, plan: Sequence[dict[str, float]],
                "ok": sum(1 for r in rows.values() if r["status"] == "ok"),
                "failed": sum(1 for r in rows.values() if r["status"] != "ok")}
     write_atomic(path.with_name("sweep.json"), json.dumps(summary, indent=2) + "\n")
+
+
+def _figure(path: Path, sweep: Sweep, plan: Sequence[dict[str, float]],
+            rows: dict[int, dict[str, Any]], metric: str = "max_abs_F") -> None:
+    """``sweep.png``: ``metric`` over the axes (a line for one axis, a heat map for two,
+    against the run number beyond)."""
+    from closedchain.plotting import _plt
+
+    plt = _plt()
+    val = {i: (r.get(metric) if r.get("status") == "ok" else None) for i, r in rows.items()}
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    axes = sweep.axes
+    if len(axes) == 1 or len(axes) > 2 or sweep.mode != "grid":
+        xs = ([plan[i][axes[0].path] for i in sorted(val)] if len(axes) == 1
+              else sorted(val))
+        ys = [np.nan if val[i] is None else val[i] for i in sorted(val)]
+        ax.plot(xs, ys, "o-")
+        ax.set_xlabel(axes[0].path if len(axes) == 1 else "run")
+        ax.set_ylabel(metric)
+    else:
+        a, b = axes
+        z = np.full((len(b.values), len(a.values)), np.nan)
+        for i, v in val.items():
+            if v is not None:
+                z[b.values.index(plan[i][b.path]), a.values.index(plan[i][a.path])] = v
+        mesh = ax.pcolormesh(np.array(a.values), np.array(b.values), z, shading="nearest")
+        fig.colorbar(mesh, ax=ax, label=metric)
+        ax.set_xlabel(a.path)
+        ax.set_ylabel(b.path)
+    ax.set_title(f"{metric} over the sweep ({len(val)} runs)")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    write_atomic(path, buf.getvalue())

@@ -200,7 +200,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise ScenarioError(f"--workers {args.workers}: at least 1")
     sweep = load_sweep(args.sweep_file)
     rows = run_sweep(sweep, Path(args.out), scheduler=args.scheduler, workers=args.workers,
-                     dt=args.dt)
+                     dt=args.dt, progress=sys.stderr.isatty())
     ok = sum(1 for r in rows if r["status"] == "ok")
     failed = len(rows) - ok
     resumed = sum(1 for r in rows if r.get("resumed"))
