@@ -124,3 +124,19 @@ def test_a_sweep_on_a_two_worker_cluster(tmp_path):
                 p.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+def test_a_random_sweep_draws_reproducibly_from_the_axes(tmp_path):
+    spec = tmp_path / "r.toml"
+    spec.write_text(SWEEP.format(t2=0.4).replace('scenario = "torque"',
+                                                 'scenario = "torque"\nmode = "random"\n'
+                                                 "samples = 6\nseed = 3"))
+    sweep = load_sweep(spec)
+    plan = sweep.runs()
+    assert len(plan) == 6 and plan == load_sweep(spec).runs()  # the seed fixes the draws
+    assert {p["input.torques[0]"] for p in plan} <= {0.2, 0.4}
+    assert {p["robot.tcp_mass"] for p in plan} <= {0.5, 0.8}
+    bad = tmp_path / "b.toml"
+    bad.write_text(spec.read_text().replace("samples = 6", "samples = 0"))
+    with pytest.raises(ScenarioError, match="sweep.samples"):
+        load_sweep(bad)
