@@ -210,7 +210,6 @@ def workspace_atlas(params: RobotParameters | None = None, resolution: int | Non
                     ) -> Atlas:
     """The atlas of ``params`` (default: robot.md's robot) on a ``resolution`` x
     ``resolution`` grid (default :data:`DEFAULT_RESOLUTION`)."""
-    import casadi as ca
 
     from closedchain.analysis import analyze_robot
 
@@ -230,10 +229,7 @@ def workspace_atlas(params: RobotParameters | None = None, resolution: int | Non
         x = np.zeros((idx.size, 4 * n))
         x[:, : 2 * n] = q[idx]
         _, _, fb = analyze_robot(params)
-        s = fb.system
-        fmb = ca.Function("mb1", [s.x, s.p], [fb.MB1])
-        mats = _mapped(fmb, idx.size, [x.T, s.p_value], fb.MB1.shape)
-        cond_c[idx] = _batched_cond(mats)
+        cond_c[idx] = _cond_coupling(fb, x)
         tpf[idx] = _torque_per_force(params, q[idx])
         cond_d[idx] = _decoupling(params, x, notes)
     return Atlas(params, px, py, ok, cond_c, cond_d, tpf, m, time.perf_counter() - t0, notes)
@@ -248,7 +244,6 @@ def path_warnings(cl: Any, reference: Any, n: int = 400) -> list[str]:
     """Warnings for a reference path that passes near a singular region: the condition
     numbers of ``J M^-1 J^T`` and of the decoupling matrix at rest at ``n`` points along
     the path (the same measures as the atlas), naming the path segment and ``s``."""
-    import casadi as ca
 
     params = cl.model.params if cl.model is not None else None
     if params is None or reference is None:
@@ -261,16 +256,9 @@ def path_warnings(cl: Any, reference: Any, n: int = 400) -> list[str]:
         return []  # the workspace check names unreachable points itself
     x = np.zeros((n, 4 * params.n_arms))
     x[:, : 2 * params.n_arms] = q
-    fb = cl.feedback
-    s = fb.system
-    conds = [("coupling matrix J M^-1 J^T", _batched_cond(_mapped(
-        ca.Function("mb1", [s.x, s.p], [fb.MB1]), n, [x.T, s.p_value], fb.MB1.shape)))]
-    lin = cl.controller
-    if lin is not None:
-        fd = ca.Function("d", [s.x, lin.w, s.p, fb.alpha, lin.kappa], [lin.D])
-        w = np.zeros((lin.w.numel(), n))
-        conds.append(("decoupling matrix", _batched_cond(_mapped(
-            fd, n, [x.T, w, s.p_value, fb.alpha_value, lin.kappa_value], lin.D.shape))))
+    conds = [("coupling matrix J M^-1 J^T", _cond_coupling(cl.feedback, x))]
+    if cl.controller is not None:
+        conds.append(("decoupling matrix", _cond_decoupling(cl, x)))
     out = []
     for what, cond in conds:
         k = int(np.nanargmax(cond))
@@ -282,7 +270,6 @@ def path_warnings(cl: Any, reference: Any, n: int = 400) -> list[str]:
 
 
 def _decoupling(params: RobotParameters, x: np.ndarray, notes: list[str]) -> np.ndarray:
-    import casadi as ca
 
     from closedchain.errors import ClosedChainError
     from closedchain.simulation.simulate import build_closed_loop, robot_outputs
@@ -292,11 +279,21 @@ def _decoupling(params: RobotParameters, x: np.ndarray, notes: list[str]) -> np.
     except ClosedChainError as exc:
         notes.append(f"cond_decoupling not available: {exc}")
         return np.full(x.shape[0], math.nan)
+    return _cond_decoupling(cl, x)
+
+
+def _cond_coupling(fb: Any, x: np.ndarray) -> np.ndarray:
+    """cond(J M^-1 J^T) at the states ``x`` (one row each)."""
+    s = fb.system
+    return _batched_cond(_mapped(fb.mb1_function, x.shape[0], [x.T, s.p_value],
+                                 fb.MB1.shape))
+
+
+def _cond_decoupling(cl: Any, x: np.ndarray) -> np.ndarray:
+    """cond(decoupling matrix) at the states ``x`` (one row each), reference vector 0."""
     fb, lin = cl.feedback, cl.controller
     assert lin is not None
-    s = fb.system
-    fd = ca.Function("d", [s.x, lin.w, s.p, fb.alpha, lin.kappa], [lin.D])
     w = np.zeros((lin.w.numel(), x.shape[0]))
-    mats = _mapped(fd, x.shape[0], [x.T, w, s.p_value, fb.alpha_value, lin.kappa_value],
-                   lin.D.shape)
-    return _batched_cond(mats)
+    return _batched_cond(_mapped(lin.decoupling_function, x.shape[0],
+                                 [x.T, w, fb.system.p_value, fb.alpha_value,
+                                  lin.kappa_value], lin.D.shape))

@@ -136,6 +136,12 @@ class CouplingFeedback:
         return self.cda.system
 
     @cached_property
+    def mb1_function(self) -> ca.Function:
+        """``(x, p) -> M_B1`` (``J M^-1 J^T`` at the chain tops): conditions, health, atlas."""
+        s = self.system
+        return ca.Function("mb1", [s.x, s.p], [self.MB1])
+
+    @cached_property
     def _forces(self) -> ca.Function:
         s = self.system
         u = ca.SX.sym("u", s.n_inputs)

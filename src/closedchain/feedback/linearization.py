@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import cast
 
 import casadi as ca
@@ -82,6 +83,13 @@ class IOLinearization:
     def zero_dynamics_dim(self) -> int:
         """``dim N - sum rho``: 0 means no zero dynamics on N."""
         return self.feedback.cda.manifold_dim - sum(self.relative_degrees)
+
+    @cached_property
+    def decoupling_function(self) -> ca.Function:
+        """``(x, w, p, alpha, kappa) -> D``, the decoupling matrix (made once)."""
+        fb = self.feedback
+        s = fb.system
+        return ca.Function("d", [s.x, self.w, s.p, fb.alpha, self.kappa], [self.D])
 
 
 def _is_zero(expr: ca.SX, x: ca.SX, p: ca.SX, p_value: np.ndarray, points: np.ndarray) -> bool:

@@ -56,7 +56,6 @@ class ClosedLoop:
     jac: Callable[..., np.ndarray] | None = field(repr=False)
     outputs: Callable[..., np.ndarray] = field(repr=False)
     health: Callable[..., np.ndarray] = field(repr=False)
-    layout: Mapping[str, int] = field(default_factory=dict)
     declared: tuple[str, ...] = ()
     build_time_s: float = 0.0
     drive_size: int = 0
@@ -100,19 +99,6 @@ class ClosedLoop:
         """The I/O linearization on N, or None for simulation of the inputs."""
         return None if self.tracking is None else self.tracking.linearization
 
-    @property
-    def n_out(self) -> Mapping[str, int]:
-        """Sizes of the pieces of the ``outputs`` vector, in order."""
-        return self.layout
-
-    def split_outputs(self, out: np.ndarray) -> dict[str, np.ndarray]:
-        """The pieces of an ``outputs`` array (one row per sample) by name."""
-        pieces, pos = {}, 0
-        for key, size in self.layout.items():
-            pieces[key] = out[:, pos : pos + size]
-            pos += size
-        return pieces
-
 
 def gram_health(m: ca.SX) -> ca.SX:
     """Smallest ``Schur_kk / K_kk`` of the Gram matrix ``K = m m^T`` (in [0, 1], any size).
@@ -143,7 +129,7 @@ def row_norms_on_N(feedback: CouplingFeedback) -> np.ndarray | None:
     points = fb.cda.on_points
     if points is None or not len(points):
         return None
-    f = ca.Function("mb1", [s.x, s.p], [fb.MB1])
+    f = fb.mb1_function
     return np.mean([np.linalg.norm(np.array(f(pt, s.p_value)), axis=1) for pt in points],
                    axis=0)
 
@@ -253,10 +239,6 @@ def build_closed_loop_of(
     state_layout = {"c": s.n_constraints}
     for k, e in zip(names, declared_exprs, strict=True):
         state_layout[k] = e.numel()
-    layout = {"u": s.n_inputs, "F": s.n_fictitious, "c": s.n_constraints}
-    layout.update({k: v for k, v in drive_layout.items() if k == "y"})
-    layout.update({k: v for k, v in state_layout.items() if k != "c"})
-    layout["health"] = 1
     flat = [ca.reshape(e, e.numel(), 1) for e in declared_exprs]
     f_rhs_sx = ca.Function("cc_rhs", ins, [xdot])
     # CVODES' right-hand side: x' and the health watch z' = max(0, health_min - health),
@@ -281,7 +263,7 @@ def build_closed_loop_of(
     return ClosedLoop(
         mechanism=mech, feedback=feedback, tracking=tracking,
         rhs=f_rhs.bind(fixed), jac=compiled[-2].bind(fixed) if jacobian else None,
-        outputs=f_drive.bind(fixed), health=f_health.bind(fixed), layout=layout,
+        outputs=f_drive.bind(fixed), health=f_health.bind(fixed),
         declared=names, build_time_s=time.perf_counter() - t0,
         drive_size=int(drive.numel()), model=model,
         compiled={f.name: f for f in compiled}, fixed=fixed, library=library,
@@ -340,8 +322,7 @@ def conditions(cl: ClosedLoop, x: np.ndarray, drive: np.ndarray) -> dict[str, fl
     """Condition numbers of the coupling matrix and of the decoupling matrix at a state."""
     fb = cl.feedback
     s = fb.system
-    f = ca.Function("m", [s.x, s.p], [fb.MB1])
-    mb1 = np.array(f(x, s.p_value))
+    mb1 = np.array(fb.mb1_function(x, s.p_value))
     sv = np.linalg.svd(mb1, compute_uv=False)
     rank = sv.size - fb.cda.n_redundant_constraints  # redundant: the independent part
     out = {"coupling": float(sv[0] / sv[rank - 1]) if rank > 0 and sv[rank - 1] > 0
@@ -351,7 +332,7 @@ def conditions(cl: ClosedLoop, x: np.ndarray, drive: np.ndarray) -> dict[str, fl
         out["row_size"] = float(np.min(np.linalg.norm(mb1, axis=1) / norms))
     lin = cl.controller
     if lin is not None:
-        g = ca.Function("d", [s.x, lin.w, s.p, fb.alpha, lin.kappa], [lin.D])
-        d = np.array(g(x, drive, s.p_value, fb.alpha_value, lin.kappa_value))
+        d = np.array(lin.decoupling_function(x, drive, s.p_value, fb.alpha_value,
+                                                 lin.kappa_value))
         out["decoupling"] = float(np.linalg.cond(d))
     return out

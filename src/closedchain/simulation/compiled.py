@@ -380,9 +380,10 @@ def _integrate_segments(cl: ClosedLoop, segs: list[Segment], x0: np.ndarray,
     max_steps = int(min(max(max_rhs, 1000), 10**9))  # per output interval (CVODES' count)
     for k, seg in enumerate(segs):
         health_min = integrate_mod.HEALTH_MIN
-        if cl.health(x, drive_at(seg.inside(seg.ta)))[0] < health_min:
-            res.failure = SimulationError(singularity_message(
-                cl, x, seg.ta, drive_at(seg.inside(seg.ta)), subject), t=seg.ta)
+        w_start = drive_at(seg.inside(seg.ta))
+        if cl.health(x, w_start)[0] < health_min:
+            res.failure = SimulationError(singularity_message(cl, x, seg.ta, w_start, subject),
+                                          t=seg.ta)
             return res
         theta = drive.theta(seg)
         drive_fn, drive_key = drive.function(seg)

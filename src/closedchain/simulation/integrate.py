@@ -379,7 +379,7 @@ def _state_report(cl: ClosedLoop, sol: Any, seg: Segment,
     except (RuntimeError, np.linalg.LinAlgError, FloatingPointError):
         return ""
     parts = _condition_parts(cond)
-    n_in = cl.layout.get("u", 0)
+    n_in = cl.drive_layout.get("u", 0)
     if n_in:
         parts.append(f"largest input {np.max(np.abs(out[:n_in])):.3g}")
     return "; there: " + ", ".join(parts)
