@@ -77,3 +77,21 @@ def test_readme_own_mechanism_example_runs_and_closes_the_loop(tmp_path, monkeyp
     header = (tmp_path / "out/four_bar/trajectory.csv").read_text().splitlines()[0].split(",")
     assert header[:8] == ["t", "q1", "q2", "q3", "u1", "u2", "u3", "T"]
     assert {"lambda_h1", "lambda_h2", "c_h1", "c_h2", "energy"} <= set(header)
+
+
+def test_readme_sweep_example_runs_and_its_rows_are_the_single_runs(tmp_path, monkeypatch):
+    """The README's Python sweep, run as written: each row's peak force is that of the
+    single simulate of S2 with that TCP mass."""
+    import closedchain as cc
+
+    block = next(b for b in re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+                 if "cc.sweep(" in b)
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - our own docs
+    result = namespace["result"]
+    assert (tmp_path / "out/study/runs.csv").exists() and result.failed == 0
+    for row in result.rows:
+        single = cc.simulate("torque", default_parameters().with_changes(
+            tcp_mass=row["robot.tcp_mass"]))
+        assert math.isclose(row["max_abs_F"], float(np.max(np.abs(single.F))), rel_tol=1e-9)

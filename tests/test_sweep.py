@@ -17,7 +17,7 @@ import pytest
 import closedchain as cc
 from closedchain.cli import main
 from closedchain.errors import ScenarioError
-from closedchain.sweep import load_sweep, run_sweep
+from closedchain.study import load_sweep, run_sweep
 
 SWEEP = """[sweep]
 scenario = "torque"
@@ -111,7 +111,7 @@ def test_a_sweep_on_a_two_worker_cluster(tmp_path):
         spec = tmp_path / "s.toml"
         spec.write_text(SWEEP.format(t2=0.4).replace("values = [0.5, 0.8]",
                                                      "values = [0.5, 0.6, 0.7, 0.8]"))
-        rows = run_sweep(load_sweep(spec), tmp_path / "o", scheduler=address, dt=0.01)
+        rows = run_sweep(load_sweep(spec), tmp_path / "o", scheduler=address, dt=0.01).rows
         assert len(rows) == 8 and all(r["status"] == "ok" for r in rows)
         assert len({r["worker"] for r in rows}) == 2  # both workers ran some
         r = rows[0]
@@ -140,3 +140,118 @@ def test_a_random_sweep_draws_reproducibly_from_the_axes(tmp_path):
     bad.write_text(spec.read_text().replace("samples = 6", "samples = 0"))
     with pytest.raises(ScenarioError, match="sweep.samples"):
         load_sweep(bad)
+
+
+def test_ctrl_c_cancels_cleanly_keeps_the_finished_rows_and_a_rerun_goes_on(tmp_path, capsys):
+    import json
+    import signal
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(SWEEP.format(t2=0.4).replace(
+        "values = [0.2, 0.4]", "range = [0.1, 0.5]\nn = 40").replace(
+        "values = [0.5, 0.8]", "values = [0.5, 0.6, 0.7]"))  # 120 runs
+    out = tmp_path / "o"
+    # its own process group, like a shell job: the SIGINT reaches the workers too
+    proc = subprocess.Popen([sys.executable, "-m", "closedchain.cli", "sweep", str(spec),
+                             "--out", str(out), "--workers", "1", "--dt", "0.05"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.time() + 120
+        while not (out / "runs" / "1" / "summary.json").exists() and time.time() < deadline:
+            time.sleep(0.02)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("closedchain: sweep interrupted by SIGINT")
+    rows = _rows(out / "runs.csv")
+    assert 2 <= len(rows) < 120 and all(r["status"] == "ok" for r in rows)
+    assert json.loads((out / "sweep.json").read_text())["interrupted"] == "SIGINT"
+    assert main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--dt", "0.05"]) == 0
+    assert f"120 of 120 runs ok ({len(rows)} from an earlier sweep)" in capsys.readouterr().out
+    again = _rows(out / "runs.csv")
+    assert [r["run"] for r in again] == [str(i) for i in range(120)]
+    assert again[: len(rows)] == rows  # the kept rows as they were
+
+
+def test_python_sweep_parquet_and_kept_trajectories_equal_the_single_runs(tmp_path):
+    import dataclasses
+
+    import pyarrow.parquet as pq
+
+    from closedchain.simulation.scenario import S2
+
+    sc = dataclasses.replace(S2, duration=0.3)
+    params = cc.default_parameters().with_changes(tcp_mass=0.7)
+    table = {"scenario": sc, "params": params, "plot": "max_abs_tau",
+             "axis": [{"path": "input.torques[1]", "values": [-0.1, 0.15]}]}
+    res = cc.sweep(table, tmp_path / "o", workers=1, dt=0.01, keep_trajectories=True)
+    assert (res.ok, res.failed, len(res.rows)) == (2, 0, 2)
+    for row in res.rows:
+        single = cc.simulate(dataclasses.replace(sc, torques=(sc.torques[0],
+                                                              row["input.torques[1]"],
+                                                              *sc.torques[2:])),
+                             params, dt=0.01)
+        kept = np.genfromtxt(tmp_path / "o" / "runs" / str(row["run"]) / "trajectory.csv",
+                             delimiter=",", names=True)
+        forces = np.column_stack([kept[n] for n in ("F1x", "F1y", "F2x", "F2y")])  # robot.md
+        assert np.allclose(forces, single.F, rtol=1e-9, atol=1e-12)
+        assert row["max_abs_F"] == pytest.approx(float(np.max(np.abs(single.F))), rel=1e-9)
+    parquet = pq.read_table(tmp_path / "o" / "runs.parquet").to_pydict()
+    csv_rows = _rows(tmp_path / "o" / "runs.csv")
+    assert parquet["run"] == [0, 1] and parquet["input.torques[1]"] == [-0.1, 0.15]
+    for key in ("max_abs_F", "max_abs_tau", "max_constraint_residual"):
+        assert parquet[key] == [float(r[key]) for r in csv_rows]
+    assert parquet["max_tracking_error"] == [None, None]  # torque inputs: nothing tracked
+    assert np.array_equal(res.column("max_abs_F"), parquet["max_abs_F"])
+    with pytest.raises(ScenarioError, match="holds the results of another sweep"):
+        cc.sweep(table, tmp_path / "o", workers=1, dt=0.02)  # another dt, same folder
+
+
+def test_a_random_sweep_runs_the_drawn_values(tmp_path):
+    spec = tmp_path / "r.toml"
+    spec.write_text(SWEEP.format(t2=0.4).replace(
+        'scenario = "torque"', 'scenario = "torque"\nmode = "random"\nsamples = 3\nseed = 7'))
+    res = run_sweep(load_sweep(spec), tmp_path / "o", workers=1, dt=0.01)
+    plan = load_sweep(spec).runs()
+    assert [(r["input.torques[0]"], r["robot.tcp_mass"]) for r in res.rows] == [
+        (p["input.torques[0]"], p["robot.tcp_mass"]) for p in plan]
+    for r in res.rows:
+        assert r["max_abs_F"] == pytest.approx(_single(r["input.torques[0]"],
+                                                       r["robot.tcp_mass"]), rel=1e-9)
+
+
+def test_the_heat_map_cells_hold_their_runs():
+    from closedchain.study.figure import _grid
+    from closedchain.study.plan import Axis, Sweep
+
+    axes = (Axis("a", (1.0, 2.0, 3.0)), Axis("b", (10, 20)), Axis("c", ("x", "y")))
+    sweep = Sweep({}, {}, axes)
+    plan = sweep.runs()
+    val = {i: 100 * p["a"] + p["b"] + (0.5 if p["c"] == "y" else 0.0)
+           for i, p in enumerate(plan)}
+    z = _grid(axes[0], axes[1], plan, val, {"c": "y"})
+    assert z.shape == (2, 3)
+    assert np.array_equal(z, [[110.5, 210.5, 310.5], [120.5, 220.5, 320.5]])
+
+
+def test_an_unreachable_scheduler_is_one_clear_error(tmp_path, monkeypatch, capsys):
+    import socket
+
+    from closedchain.study import execute
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(execute, "SCHEDULER_TIMEOUT_S", 2.0)
+    spec = tmp_path / "s.toml"
+    spec.write_text(SWEEP.format(t2=0.4))
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "o"),
+                 "--scheduler", f"tcp://127.0.0.1:{port}"]) == 2
+    err = capsys.readouterr().err
+    assert f"--scheduler tcp://127.0.0.1:{port}: no Dask scheduler reached" in err
+    assert "Traceback" not in err

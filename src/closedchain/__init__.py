@@ -22,6 +22,8 @@ Public API (imported lazily, so ``import closedchain`` is cheap)::
     closedchain.InputAffineSystem.from_sympy(...)
     closedchain.default_parameters(n_arms), load_parameters(path), save_parameters(p, path)
     closedchain.get_scenario(name_or_file), load_scenario(path)
+    closedchain.workspace_atlas(params) -> Atlas
+    closedchain.sweep(sweep_file_or_dict, out, workers=..., scheduler=...) -> SweepResult
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ if TYPE_CHECKING:  # the real types for checkers and editors; loaded lazily at r
     from closedchain.simulation.scenario import Scenario, get_scenario, load_scenario
     from closedchain.simulation.simulate import build_closed_loop, simulate
     from closedchain.simulation.trajectory import Trajectory
+    from closedchain.study import SweepResult, sweep
     from closedchain.workspace import Atlas, workspace_atlas
 
 _API = {
@@ -92,6 +95,8 @@ _API = {
     "load_scenario": "closedchain.simulation.scenario",
     "workspace_atlas": "closedchain.workspace",
     "Atlas": "closedchain.workspace",
+    "sweep": "closedchain.study",
+    "SweepResult": "closedchain.study",
 }
 
 __all__ = ["__version__", *_API]

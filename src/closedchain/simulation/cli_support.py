@@ -85,8 +85,9 @@ def add_commands(add: Any) -> None:
                    help="a Dask scheduler (tcp://HOST:PORT); default: a local cluster")
     p.add_argument("--workers", metavar="N", type=int, default=None,
                    help="local worker processes (default: the core count)")
-    p.add_argument("--dt", type=_positive_float, default=1e-3,
-                   help="output sample period in s (default 0.001)")
+    p.add_argument("--keep-trajectories", action="store_true",
+                   help="also write each run's trajectory to runs/<run>/")
+    integrator_options(p)
     p.set_defaults(func=cmd_sweep)
 
     p = add("scenario", "print a scenario (built-in name or file) in the scenario-file layout")
@@ -191,25 +192,27 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from closedchain.sweep import load_sweep, run_sweep
+    from closedchain.study import InterruptedSweep, load_sweep, run_sweep
 
     if args.params:
         raise ScenarioError("sweep: give the base parameter file in the sweep file "
                             "(sweep.params)")
-    if args.workers is not None and args.workers < 1:
-        raise ScenarioError(f"--workers {args.workers}: at least 1")
-    sweep = load_sweep(args.sweep_file)
-    rows = run_sweep(sweep, Path(args.out), scheduler=args.scheduler, workers=args.workers,
-                     dt=args.dt, progress=sys.stderr.isatty())
-    ok = sum(1 for r in rows if r["status"] == "ok")
-    failed = len(rows) - ok
-    resumed = sum(1 for r in rows if r.get("resumed"))
-    line = f"{ok} of {len(rows)} runs ok"
-    if resumed:
-        line += f" ({resumed} from an earlier sweep)"
-    print(line + (f", {failed} failed: see {Path(args.out) / 'runs.csv'}" if failed else "")
-          + f"; wrote {Path(args.out) / 'runs.csv'}")
-    return 0 if not failed else 3
+    if not str(args.out).strip():
+        raise ScenarioError("--out '': give the name of a folder for the results")
+    try:
+        result = run_sweep(load_sweep(args.sweep_file), Path(args.out),
+                           scheduler=args.scheduler, workers=args.workers,
+                           method=args.method, rtol=args.rtol, atol=args.atol, dt=args.dt,
+                           keep_trajectories=args.keep_trajectories,
+                           file_format=args.file_format,
+                           progress=not args.no_progress and sys.stderr.isatty())
+    except InterruptedSweep as exc:
+        from closedchain.cli import EXIT_SIGNAL
+
+        print(f"closedchain: {exc}", file=sys.stderr)
+        return EXIT_SIGNAL.get(exc.signal, 130)
+    print(result.summary_line())
+    return 0 if not result.failed else 3
 
 
 def cmd_scenario(args: argparse.Namespace) -> int:

@@ -1,0 +1,252 @@
+"""Running a sweep on Dask (issue 11): a local cluster of processes by default, or an
+existing cluster through its scheduler's address; rows as they finish, a progress bar,
+Ctrl-C (or SIGTERM) cancelling cleanly with the finished rows kept, resumption."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from closedchain.cache import write_atomic
+from closedchain.errors import Interrupted, ScenarioError
+from closedchain.simulation.settings import DEFAULT_DT, DEFAULT_METHOD
+from closedchain.study.figure import sweep_figure
+from closedchain.study.plan import Sweep, load_sweep, sweep_from_dict
+from closedchain.study.tables import (
+    earlier_rows,
+    write_csv,
+    write_parquet,
+    write_state,
+)
+from closedchain.study.worker import METRICS
+
+SCHEDULER_TIMEOUT_S = 30.0
+"""How long ``--scheduler ADDRESS`` is tried before the sweep gives up on it."""
+
+FLUSH_S = 2.0
+"""``runs.csv`` is rewritten at most this often while runs finish (and at the end), so
+that a killed sweep keeps nearly all it did."""
+
+
+class InterruptedSweep(Interrupted):
+    """SIGINT/SIGTERM stopped a sweep; the finished rows are written (``signal``)."""
+
+    def __init__(self, signal: str, done: int, total: int, out: Path) -> None:
+        super().__init__(signal)
+        self.message = (f"sweep interrupted by {signal}: {done} of {total} runs done, kept "
+                        f"in {out / 'runs.csv'}; the same command again goes on from there")
+
+    def __str__(self) -> str:
+        return self.message
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """The rows of a sweep, in run order (``runs.csv`` as dicts), and where they are."""
+
+    rows: tuple[dict[str, Any], ...]
+    axes: tuple[str, ...]
+    out: Path
+
+    @property
+    def ok(self) -> int:
+        return sum(1 for r in self.rows if r["status"] == "ok")
+
+    @property
+    def failed(self) -> int:
+        return len(self.rows) - self.ok
+
+    @property
+    def resumed(self) -> int:
+        """Rows taken from an earlier sweep into the same folder."""
+        return sum(1 for r in self.rows if r.get("resumed"))
+
+    def column(self, name: str) -> np.ndarray:
+        """One column over the runs: an axis path or a number (NaN where a run has
+        none), e.g. ``result.column("max_abs_F")``."""
+        known = {"run", "status", "message", "worker", *self.axes, *METRICS}
+        if name not in known:
+            raise KeyError(f"{name!r}: no such column (columns: {', '.join(sorted(known))})")
+        return np.array([np.nan if r.get(name) is None else r[name] for r in self.rows])
+
+    def summary_line(self) -> str:
+        """``3 of 4 runs ok, 1 failed: see DIR/runs.csv`` (the CLI's last line)."""
+        line = f"{self.ok} of {len(self.rows)} runs ok"
+        if self.resumed:
+            line += f" ({self.resumed} from an earlier sweep)"
+        where = self.out / "runs.csv"
+        return line + (f", {self.failed} failed: see {where}" if self.failed
+                       else f"; wrote {where}")
+
+
+@contextmanager
+def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
+    """A Dask client: on a new local cluster of ``workers`` single-threaded processes on
+    127.0.0.1, or on the cluster at ``scheduler``."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is None:
+        n = workers or len(os.sched_getaffinity(0)) or 1
+        with _sigint_ignored():
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=None,
+                                   silence_logs=logging.ERROR)
+        with cluster, Client(cluster) as client:
+            yield client
+        return
+    try:
+        client = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S}s")
+    except (OSError, ValueError, TypeError) as exc:
+        raise ScenarioError(f"--scheduler {scheduler}: no Dask scheduler reached there "
+                            f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
+                            ) from None
+    with client:
+        yield client
+
+
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored while the local cluster starts its worker processes: they inherit
+    the disposition (Python and asyncio leave an ignored SIGINT ignored), so a Ctrl-C at
+    the terminal, which reaches the whole process group, is acted on by this process
+    alone: it cancels the runs and closes the cluster.  (A Ctrl-C in these seconds of
+    start-up is lost.)"""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
+              workers: int | None = None, method: str = DEFAULT_METHOD,
+              rtol: float | None = None, atol: float | None = None, dt: float = DEFAULT_DT,
+              keep_trajectories: bool = False, file_format: str = "csv",
+              progress: bool = False) -> SweepResult:
+    """Every run of ``sweep`` on Dask; ``runs.csv``, ``runs.parquet``, ``sweep.json``,
+    ``sweep.png`` and ``runs/<run>/summary.json`` (with ``trajectory.csv``/``.npz`` where
+    ``keep_trajectories``) in ``out``.  Runs an earlier sweep into ``out`` finished are
+    skipped.  On SIGINT/SIGTERM the runs not finished are cancelled, the finished ones
+    written, and :class:`InterruptedSweep` raised."""
+    from closedchain.simulation.results import FORMATS, save_run
+    from closedchain.study.worker import run_one
+
+    if file_format not in FORMATS:
+        raise ScenarioError(f"format={file_format!r}: choose one of {', '.join(FORMATS)}")
+    if workers is not None and workers < 1:
+        raise ScenarioError(f"--workers {workers}: at least 1")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(f"--out {out}: exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    settings = {"method": method, "rtol": rtol, "atol": atol, "dt": dt}
+    fingerprint = sweep.fingerprint(settings)
+    plan = sweep.runs()
+    rows: dict[int, dict[str, Any]] = earlier_rows(out, sweep, plan, fingerprint)
+    todo = [i for i in range(len(plan)) if i not in rows]
+    interrupted: str | None = None
+    last_flush = time.monotonic()
+
+    def record(row: dict[str, Any]) -> None:
+        nonlocal last_flush
+        summary, traj = row.pop("summary", None), row.pop("trajectory", None)
+        where = out / "runs" / str(row["run"])
+        if traj is not None and summary is not None:
+            save_run(where, traj[0], traj[1], summary, file_format)
+        elif summary is not None:
+            write_atomic(where / "summary.json",
+                         json.dumps(summary, indent=2, default=str) + "\n")
+        rows[row["run"]] = row
+        if time.monotonic() - last_flush > FLUSH_S:
+            write_csv(out / "runs.csv", sweep, plan, rows)
+            write_state(out / "sweep.json", plan, rows, fingerprint, "running")
+            last_flush = time.monotonic()
+
+    try:
+        if todo:
+            with _client(scheduler, workers) as client:
+                _submit_and_collect(client, sweep, plan, todo, settings, keep_trajectories,
+                                    record, progress, run_one)
+    except Interrupted as exc:
+        interrupted = exc.signal
+    finally:
+        write_csv(out / "runs.csv", sweep, plan, rows)
+        write_parquet(out / "runs.parquet", sweep, plan, rows)
+        write_state(out / "sweep.json", plan, rows, fingerprint, interrupted)
+        if rows:
+            sweep_figure(out / "sweep.png", sweep, plan, rows, sweep.plot)
+    if interrupted:
+        raise InterruptedSweep(interrupted, len(rows), len(plan), out)
+    result_rows = tuple({**{a.path: plan[i][a.path] for a in sweep.axes}, **rows[i]}
+                        for i in sorted(rows))
+    return SweepResult(result_rows, tuple(a.path for a in sweep.axes), out)
+
+
+def _submit_and_collect(client: Any, sweep: Sweep, plan: list[dict[str, Any]],
+                        todo: list[int], settings: Mapping[str, Any], keep: bool,
+                        record: Any, progress: bool, run_one: Any) -> None:
+    """Submit the runs ``todo`` and record each row as it finishes (a run whose task
+    itself failed, e.g. a worker lost, gets an ``error`` row)."""
+    from distributed import as_completed
+
+    futures = {}
+    for i in todo:
+        sdoc, pdoc = sweep.documents(plan[i])
+        futures[client.submit(run_one, sdoc, pdoc, i, dict(settings), keep, pure=False,
+                              key=f"closedchain-run-{i}-{os.getpid()}-{time.time_ns()}")] = i
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), unit="run", leave=False, delay=1.0)
+    try:
+        for fut in as_completed(futures):
+            try:
+                row = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a worker lost, a pickling error
+                row = {"run": futures[fut], "worker": "", "status": "error",
+                       "message": f"{type(exc).__name__}: {exc}".splitlines()[0][:300]}
+            record(row)
+            if bar is not None:
+                bar.update(1)
+    except BaseException:
+        client.cancel(list(futures), force=True)
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def sweep(spec: str | Path | Mapping[str, Any] | Sweep, out: str | Path = "out/sweep",
+          **options: Any) -> SweepResult:
+    """Run a sweep: ``spec`` a sweep file, its ``[sweep]`` table as a dict (``scenario``
+    may then be a :class:`~closedchain.Scenario` and ``params`` a
+    :class:`~closedchain.RobotParameters`), or a :class:`Sweep`.  ``options`` are
+    :func:`run_sweep`'s (``workers``, ``scheduler``, ``method``, ``rtol``, ``atol``,
+    ``dt``, ``keep_trajectories``, ``file_format``, ``progress``).
+
+    Dask starts worker processes that import the caller's main module: call this from
+    a script under ``if __name__ == "__main__":``, or from a notebook.
+    """
+    if isinstance(spec, Sweep):
+        plan = spec
+    elif isinstance(spec, Mapping):
+        plan = sweep_from_dict(spec.get("sweep", spec), source="<sweep>")
+    else:
+        plan = load_sweep(spec)
+    return run_sweep(plan, out, **options)

@@ -1,0 +1,76 @@
+"""One run of a sweep, on a Dask worker: documents in, the row of ``runs.csv`` out."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any, cast
+
+import numpy as np
+
+METRICS = ("wall_time_s", "max_constraint_residual", "max_abs_tau", "max_abs_F",
+           "max_tracking_error")
+"""The numbers of a row (issue 11): the integration's wall time and the run's peaks."""
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address)
+    except (ImportError, ValueError):  # not on a Dask worker
+        return "local"
+
+
+def _peaks(res: Any) -> dict[str, float | None]:
+    """The row's numbers of a result (partial ones included)."""
+    def peak(a: np.ndarray) -> float | None:
+        return float(np.max(np.abs(a))) if a.size else None
+
+    err = res.tracking_error
+    return {"wall_time_s": res.stats.get("wall_time_s"),
+            "max_constraint_residual": res.max_constraint_residual,
+            "max_abs_tau": peak(res.tau), "max_abs_F": peak(res.F),
+            "max_tracking_error": (None if err is None or not err.size else
+                                   float(np.max(np.linalg.norm(err, axis=1))))}
+
+
+def run_one(sdoc: Mapping[str, Any], pdoc: Mapping[str, Any], run: int,
+            settings: Mapping[str, Any], keep: bool = False) -> dict[str, Any]:
+    """The documents to a scenario and parameters, one ``simulate`` with ``settings``
+    (``method``, ``rtol``, ``atol``, ``dt``), and the row: ``status`` ``ok`` or ``error``
+    with the first line of the message; ``wall_time_s`` the integration's, as in
+    summary.json (the whole run's where it failed before integrating).  The row
+    carries ``summary`` (summary.json) and, with ``keep``, ``trajectory`` (column names
+    and samples; a stopped run's partial samples too) for the client to write."""
+    import closedchain as cc
+    from closedchain.errors import ClosedChainError, SimulationError
+    from closedchain.params import parameters_from_dict
+    from closedchain.simulation.results import SimulationResult
+    from closedchain.simulation.scenario import scenario_from_dict
+
+    row: dict[str, Any] = {"run": run, "worker": _worker_name(), "status": "ok",
+                           "message": ""}
+    t0 = time.perf_counter()
+    res: SimulationResult | None = None
+    try:
+        params = parameters_from_dict(pdoc, source=f"run {run}")
+        sc = scenario_from_dict(sdoc, source=f"run {run}")
+        res = cast(SimulationResult, cc.simulate(sc, params, **dict(settings)))
+        if res.error:
+            row.update(status="error", message=str(res.error).splitlines()[0][:300])
+    except SimulationError as exc:
+        row.update(status="error", message=str(exc).splitlines()[0][:300])
+        res = exc.partial if isinstance(exc.partial, SimulationResult) else None
+    except (ClosedChainError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        row.update(status="error", message=str(exc).splitlines()[0][:300])
+    except Exception as exc:  # noqa: BLE001 - one run's failure of any kind is its row's
+        row.update(status="error",
+                   message=f"{type(exc).__name__}: {exc}".splitlines()[0][:300])
+    row["wall_time_s"] = time.perf_counter() - t0  # the integration's own where it ran
+    if res is not None:
+        row.update({k: v for k, v in _peaks(res).items() if v is not None})
+        row["summary"] = res.summary()
+        if keep:
+            row["trajectory"] = res.columns()
+    return row
