@@ -217,3 +217,25 @@ def test_compiled_drive_functions_are_shared_by_kind():
     assert a.fn is b.fn and a.key == b.key
     t = ca.SX.sym("t")
     assert compiled.traced_drive([ca.sin(t)]).key != compiled.traced_drive([ca.cos(t)]).key
+
+
+@pytest.mark.parametrize("scenario", ["torque", "paper"])
+def test_other_parameter_values_reuse_the_compiled_library(scenario):
+    """The parameters (and the rows' sizes on N of the health watch) are inputs of the
+    compiled code, not constants in it: a study over the robot's values compiles once.
+    Each closed loop still uses its own values: its health at home is 1 and its start
+    residual small, and the two runs differ."""
+    from closedchain.simulation.simulate import build_closed_loop, robot_outputs
+
+    p1 = cc.default_parameters()
+    arms = tuple(dataclasses.replace(a, lengths=(a.lengths[0] * 1.03, a.lengths[1]))
+                 for a in p1.arms)
+    p2 = p1.with_changes(tcp_mass=0.77, arms=arms)
+    outs = [robot_outputs(p, None) if scenario == "paper" else None for p in (p1, p2)]
+    cl1 = build_closed_loop(p1, controller_outputs=outs[0])
+    cl2 = build_closed_loop(p2, controller_outputs=outs[1])
+    assert cl1.library is not None and cl1.library == cl2.library
+    assert not np.array_equal(cl1.fixed[2], cl2.fixed[2])  # p: the values differ
+    r1, r2 = cc.simulate(scenario, p1, dt=0.01), cc.simulate(scenario, p2, dt=0.01)
+    assert not np.allclose(r1.F, r2.F)
+    assert r2.max_constraint_residual < 1e-5

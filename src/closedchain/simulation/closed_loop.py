@@ -3,7 +3,7 @@
 ``x1' = a + B r + B f u`` with ``u`` either the true inputs (simulation of the
 mechanism) or the output of the tracking law (control on N).  Everything the
 integrator and the samples need is generated once as CasADi functions of
-``(x, drive, p, alpha[, kappa])`` -- ``drive`` being the input vector or the
+``(x, drive, p, alpha[, kappa][, row_scale])`` -- ``drive`` the input vector or the
 reference vector ``w`` -- compiled to C and bound to the mechanism's
 parameters and the gains:
 
@@ -60,7 +60,7 @@ class ClosedLoop:
     build_time_s: float = 0.0
     drive_size: int = 0
     model: Any = None  # the producer's own model (the robot's RobotModel), if any
-    #: the compiled functions of ``(x, drive, p, alpha[, kappa])`` by name (before binding)
+    #: the compiled functions of ``(x, drive, p, alpha[, kappa][, row_scale])`` by name
     compiled: Mapping[str, Any] = field(default_factory=dict, repr=False)
     #: the values of the bound inputs, by input position (``p``, ``alpha``, ``kappa``)
     fixed: Mapping[int, Any] = field(default_factory=dict, repr=False)
@@ -134,22 +134,23 @@ def row_norms_on_N(feedback: CouplingFeedback) -> np.ndarray | None:
                    axis=0)
 
 
-def _row_sizes(feedback: CouplingFeedback) -> ca.SX | None:
-    """``min_i ||row_i|| / ||row_i||_N``: a row of ``M_B1`` that vanishes (a closure whose
-    Jacobian goes to zero) against its size on N at the analysis points."""
-    fb = feedback
-    norms = row_norms_on_N(fb)
-    if norms is None:
-        return None
-    parts = [ca.fmin(1.0, ca.norm_2(fb.MB1[i, :]) / float(v))
-             for i, v in enumerate(norms) if v > 0]
-    return ca.mmin(ca.vertcat(*parts)) if parts else None
+def _row_sizes(feedback: CouplingFeedback, scale: ca.SX) -> ca.SX:
+    """``min_i ||row_i|| / scale_i``: a row of ``M_B1`` that vanishes (a closure whose
+    Jacobian goes to zero) against its size on N at the analysis points (``scale``, an
+    input bound to :func:`row_norms_on_N`, so that the compiled code is the same for any
+    parameter values; a row of size 0 there is left out)."""
+    mb1 = feedback.MB1
+    parts = [ca.if_else(scale[i] > 0, ca.fmin(1.0, ca.norm_2(mb1[i, :]) / scale[i]), 1.0)
+             for i in range(mb1.shape[0])]
+    return ca.mmin(ca.vertcat(*parts))
 
 
-def health_expr(feedback: CouplingFeedback, lin: IOLinearization | None) -> ca.SX:
+def health_expr(feedback: CouplingFeedback, lin: IOLinearization | None,
+                scale: ca.SX | None = None) -> ca.SX:
     """Singularity measure in [0, 1] of ``M_B1`` (the coupling matrix) and of the decoupling
     matrix: dependent rows (``|det| / prod ||row||`` up to 6 rows, the Gram-Schmidt ratio
-    :func:`gram_health` beyond) and vanishing rows of ``M_B1``."""
+    :func:`gram_health` beyond) and, with ``scale`` (the rows' sizes on N), vanishing rows
+    of ``M_B1``."""
     mb1 = feedback.MB1
     parts = []
     if feedback.selection_health is not None:  # redundant: the run-time pivots' health
@@ -158,9 +159,8 @@ def health_expr(feedback: CouplingFeedback, lin: IOLinearization | None) -> ca.S
         parts.append(hadamard_ratio(mb1))
     else:
         parts.append(gram_health(mb1))
-    sizes = None if feedback.redundant else _row_sizes(feedback)  # redundant rows may vanish
-    if sizes is not None:
-        parts.append(sizes)
+    if scale is not None:
+        parts.append(_row_sizes(feedback, scale))
     if lin is not None:
         parts.append(hadamard_ratio(lin.D) if lin.D.shape[0] <= HEALTH_MAX_ROWS
                      else gram_health(lin.D))
@@ -226,7 +226,14 @@ def build_closed_loop_of(
         u_expr, policy_parts = _with_policy(lin, u_expr, prestress_policy)
         tracked = [_tracked_value(lin, u_expr)]
     xdot = feedback.a_cl + ca.mtimes(feedback.B_cl, u_expr)
-    health = health_expr(feedback, lin)
+    # the rows' sizes on N, a bound input (not constants): the same C for any values
+    norms = None if feedback.redundant else row_norms_on_N(feedback)
+    scale = None
+    if norms is not None:
+        scale = ca.SX.sym("row_scale", norms.size)
+        fixed[len(ins)] = np.asarray(norms, float)
+        ins = [*ins, scale]
+    health = health_expr(feedback, lin, scale)
     forces = feedback.r11 + ca.mtimes(feedback.f1, u_expr)
     names = tuple(scalar_declared(mech) if declared is None else declared)
     declared_exprs = [mech.declared_outputs[k] for k in names]
