@@ -17,10 +17,6 @@ run in this process, and one with a robot it has not seen.
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -29,24 +25,27 @@ import numpy as np
 
 import closedchain as cc
 from closedchain.study import run_sweep, sweep_from_dict
+from closedchain.study.cluster import loopback_cluster
 
 AXES = {"input.torques[0]": [0.1, 0.5], "robot.tcp_mass": [0.3, 0.9]}
 
 
-def _sweep(path: str):
+def _sweep(path: str, n: int = 100):
     lo, hi = AXES[path]
     return sweep_from_dict({"scenario": "torque",
-                            "axis": [{"path": path, "range": [lo, hi], "n": 100}]})
+                            "axis": [{"path": path, "range": [lo, hi], "n": n}]})
 
 
-def _single() -> tuple[float, float]:
-    """One warm simulate (best of 20) and one of a robot new to this process (mean of 10)."""
+def _single() -> tuple[float, float, float]:
+    """One warm simulate (best of 20), the same with the peak force read (what a row
+    needs), and one of a robot new to this process (mean of 10)."""
     cc.simulate("torque")
     warm = min(_timed(lambda: cc.simulate("torque")) for _ in range(20))
+    with_f = min(_timed(lambda: np.max(np.abs(cc.simulate("torque").F))) for _ in range(20))
     masses = np.linspace(1.1, 1.2, 10)
     new = float(np.mean([_timed(lambda m=m: cc.simulate(
         "torque", cc.default_parameters().with_changes(tcp_mass=float(m)))) for m in masses]))
-    return warm, new
+    return warm, with_f, new
 
 
 def _timed(fn) -> float:
@@ -55,59 +54,41 @@ def _timed(fn) -> float:
     return time.perf_counter() - t0
 
 
-def _cluster(tmp: Path) -> tuple[str, list[subprocess.Popen]]:
-    env = {**os.environ, "PYTHONPATH": str(Path(cc.__file__).resolve().parents[1])}
-    sched = tmp / "scheduler.json"
-    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
-                               "--host", "127.0.0.1", "--port", "0", "--scheduler-file",
-                               str(sched), "--no-dashboard"], env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    deadline = time.time() + 60
-    while not sched.exists() and time.time() < deadline:
-        time.sleep(0.1)
-    address = json.loads(sched.read_text())["address"]
-    for _ in range(2):
-        procs.append(subprocess.Popen(
-            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
-             "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"], env=env,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-    from distributed import Client
-
-    with Client(address, timeout="60s") as client:
-        client.wait_for_workers(2, timeout=60)
-    return address, procs
+def _wall(path: str, n: int, out: Path, opts: dict) -> float:
+    t0 = time.perf_counter()
+    res = run_sweep(_sweep(path, n), out, **opts)
+    wall = time.perf_counter() - t0
+    assert res.ok == n, res.summary_line()
+    return wall
 
 
 def main() -> None:
-    warm, new = _single()
-    print(f"single simulate of S2 (dt 1e-3), this process: warm {warm * 1e3:.2f} ms, "
-          f"a robot not seen before {new * 1e3:.1f} ms")
-    lines = ["| axis | where | runs/s | ms per run |", "|---|---|---|---|"]
-    with tempfile.TemporaryDirectory() as tmp_s:
+    warm, with_f, new = _single()
+    print(f"single simulate of S2 (dt 1e-3) in this process: warm {warm * 1e3:.2f} ms "
+          f"({with_f * 1e3:.2f} ms with max |F| read), a robot not seen before "
+          f"{new * 1e3:.1f} ms")
+    lines = ["| axis (100 runs) | where | wall s | runs/s | worker ms per run |",
+             "|---|---|---|---|---|"]
+    with tempfile.TemporaryDirectory() as tmp_s, loopback_cluster(2) as address:
         tmp = Path(tmp_s)
-        address, procs = _cluster(tmp)
-        try:
-            for path in AXES:
-                cases = [("local, 1 worker", {"workers": 1}),
-                         ("local, 2 workers", {"workers": 2}),
-                         ("cluster of 2, pass 1", {"scheduler": address}),
-                         ("cluster of 2, pass 2", {"scheduler": address})]
-                for k, (label, opts) in enumerate(cases):
-                    out = tmp / f"{path}-{k}"
-                    t0 = time.perf_counter()
-                    res = run_sweep(_sweep(path), out, **opts)
-                    wall = time.perf_counter() - t0
-                    assert res.ok == 100, res.summary_line()
-                    line = (f"| `{path}` | {label} | {100 / wall:.0f} | "
-                            f"{wall * 10:.1f} |")
-                    print(line, flush=True)
-                    lines.append(line)
-        finally:
-            for p in reversed(procs):
-                p.terminate()
-            for p in procs:
-                p.wait(timeout=30)
+        starts = {n: _wall("input.torques[0]", 1, tmp / f"start-{n}", {"workers": n})
+                  for n in (1, 2)}
+        print("a 1-run sweep (a local cluster's start, the first run): "
+              + ", ".join(f"{n} worker(s) {t:.2f} s" for n, t in starts.items()))
+        for path in AXES:
+            cases = [("local, 1 worker", {"workers": 1}, 1),
+                     ("local, 2 workers", {"workers": 2}, 2),
+                     ("cluster of 2, pass 1", {"scheduler": address}, 2),
+                     ("cluster of 2, pass 2", {"scheduler": address}, 2)]
+            for k, (label, opts, slots) in enumerate(cases):
+                wall = _wall(path, 100, tmp / f"{path}-{k}", opts)
+                line = (f"| `{path}` | {label} | {wall:.2f} | {100 / wall:.0f} | "
+                        f"{slots * wall * 10:.1f} |")
+                print(line, flush=True)
+                lines.append(line)
     print("\n".join(lines))
+    print("(worker ms per run: workers x wall / runs, all costs included; against the "
+          "single simulate above it is the overhead of a run in a sweep)")
 
 
 if __name__ == "__main__":

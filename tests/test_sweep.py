@@ -86,44 +86,21 @@ def test_a_path_that_does_not_exist_is_refused_before_any_run(tmp_path):
 
 
 def test_a_sweep_on_a_two_worker_cluster(tmp_path):
-    env = {**os.environ, "PYTHONPATH": str(Path(cc.__file__).resolve().parents[1])}
-    sched_file = tmp_path / "scheduler.json"
-    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
-    procs = [subprocess.Popen([*dask, "--host", "127.0.0.1", "--port", "0",
-                               "--scheduler-file", str(sched_file), "--no-dashboard"],
-                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    try:
-        deadline = time.time() + 60
-        while not sched_file.exists() and time.time() < deadline:
-            time.sleep(0.2)
-        import json
+    """A scheduler and two worker processes started with Dask's command lines, every
+    socket on 127.0.0.1, stopped at the end (``loopback_cluster``)."""
+    from closedchain.study.cluster import loopback_cluster
 
-        address = json.loads(sched_file.read_text())["address"]
-        for _ in range(2):
-            procs.append(subprocess.Popen(
-                [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers",
-                 "1", "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"],
-                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        from distributed import Client
-
-        with Client(address, timeout="60s") as client:
-            client.wait_for_workers(2, timeout=60)
-        spec = tmp_path / "s.toml"
-        spec.write_text(SWEEP.format(t2=0.4).replace("values = [0.5, 0.8]",
-                                                     "values = [0.5, 0.6, 0.7, 0.8]"))
+    spec = tmp_path / "s.toml"
+    spec.write_text(SWEEP.format(t2=0.4).replace("values = [0.5, 0.8]",
+                                                 "values = [0.5, 0.6, 0.7, 0.8]"))
+    with loopback_cluster(2, timeout=60) as address:
+        assert address.startswith("tcp://127.0.0.1:")
         rows = run_sweep(load_sweep(spec), tmp_path / "o", scheduler=address, dt=0.01).rows
-        assert len(rows) == 8 and all(r["status"] == "ok" for r in rows)
-        assert len({r["worker"] for r in rows}) == 2  # both workers ran some
-        r = rows[0]
-        assert r["max_abs_F"] == pytest.approx(_single(0.2, 0.5), rel=1e-9)
-    finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
+    assert len(rows) == 8 and all(r["status"] == "ok" for r in rows)
+    assert len({r["worker"] for r in rows}) == 2  # both workers ran some
+    for r in rows:
+        want = _single(r["input.torques[0]"], r["robot.tcp_mass"])
+        assert r["max_abs_F"] == pytest.approx(want, rel=1e-9)
 
 
 def test_a_random_sweep_draws_reproducibly_from_the_axes(tmp_path):
@@ -255,3 +232,20 @@ def test_an_unreachable_scheduler_is_one_clear_error(tmp_path, monkeypatch, caps
     err = capsys.readouterr().err
     assert f"--scheduler tcp://127.0.0.1:{port}: no Dask scheduler reached" in err
     assert "Traceback" not in err
+
+
+def test_chunks_cover_every_run_once_and_grow_with_fast_runs():
+    from closedchain.study.execute import MAX_CHUNK, TASK_S, _Chunks
+
+    todo = list(range(5, 1005))
+    chunks = _Chunks(todo, slots=2)
+    first = [chunks.next(), chunks.next()]
+    assert first == [[5], [6]]  # single runs until one has been timed
+    chunks.measured(TASK_S / 10, 1)  # a run takes a tenth of a task's target
+    got = first + [c for c in iter(chunks.next, [])]
+    assert [i for c in got for i in c] == todo
+    assert max(map(len, got)) <= MAX_CHUNK and len(got[2]) == 10
+    slow = _Chunks(list(range(50)), slots=4)
+    slow.next()
+    slow.measured(3 * TASK_S, 1)  # runs longer than a task's target: one per task
+    assert {len(c) for c in iter(slow.next, [])} == {1}

@@ -32,6 +32,12 @@ from closedchain.study.worker import METRICS
 SCHEDULER_TIMEOUT_S = 30.0
 """How long ``--scheduler ADDRESS`` is tried before the sweep gives up on it."""
 
+TASK_S = 0.2
+MAX_CHUNK = 64
+"""Runs go to the workers in chunks of about ``TASK_S`` seconds of work, at most
+``MAX_CHUNK`` runs (:class:`_Chunks`): one task per run costs Dask a few ms, several
+times a short run itself; a Ctrl-C loses at most the chunks in flight."""
+
 FLUSH_S = 2.0
 """``runs.csv`` is rewritten at most this often while runs finish (and at the end), so
 that a killed sweep keeps nearly all it did."""
@@ -98,7 +104,7 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         n = workers or len(os.sched_getaffinity(0)) or 1
         with _sigint_ignored():
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   host="127.0.0.1", dashboard_address=None,
+                                   host="127.0.0.1", dashboard_address="127.0.0.1:0",
                                    silence_logs=logging.ERROR)
         with cluster, Client(cluster) as client:
             yield client
@@ -144,8 +150,6 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
     skipped.  On SIGINT/SIGTERM the runs not finished are cancelled, the finished ones
     written, and :class:`InterruptedSweep` raised."""
     from closedchain.simulation.results import FORMATS, save_run
-    from closedchain.study.worker import run_one
-
     if file_format not in FORMATS:
         raise ScenarioError(f"format={file_format!r}: choose one of {', '.join(FORMATS)}")
     if workers is not None and workers < 1:
@@ -181,7 +185,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
         if todo:
             with _client(scheduler, workers) as client:
                 _submit_and_collect(client, sweep, plan, todo, settings, keep_trajectories,
-                                    record, progress, run_one)
+                                    record, progress)
     except Interrupted as exc:
         interrupted = exc.signal
     finally:
@@ -197,33 +201,83 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
     return SweepResult(result_rows, tuple(a.path for a in sweep.axes), out)
 
 
+class _Chunks:
+    """The runs still to submit, cut into chunks sized from the runs' measured time:
+    single runs first (one per worker slot), then chunks of about ``TASK_S`` seconds of
+    work, at most ``MAX_CHUNK`` runs, and small enough that every worker gets several."""
+
+    def __init__(self, todo: list[int], slots: int) -> None:
+        self.todo, self.slots, self.pos = todo, max(1, slots), 0
+        self.run_s: float | None = None  # the mean time of one run on a worker
+
+    def measured(self, seconds: float, runs: int) -> None:
+        per_run = seconds / max(1, runs)
+        self.run_s = per_run if self.run_s is None else 0.7 * self.run_s + 0.3 * per_run
+
+    def next(self) -> list[int]:
+        left = len(self.todo) - self.pos
+        if self.run_s is None or left <= 0:
+            size = 1
+        else:
+            size = int(TASK_S / max(self.run_s, 1e-6))
+            size = max(1, min(MAX_CHUNK, size, left // (self.slots * 2) or 1))
+        runs = self.todo[self.pos: self.pos + size]
+        self.pos += len(runs)
+        return runs
+
+
 def _submit_and_collect(client: Any, sweep: Sweep, plan: list[dict[str, Any]],
                         todo: list[int], settings: Mapping[str, Any], keep: bool,
-                        record: Any, progress: bool, run_one: Any) -> None:
-    """Submit the runs ``todo`` and record each row as it finishes (a run whose task
-    itself failed, e.g. a worker lost, gets an ``error`` row)."""
+                        record: Any, progress: bool) -> None:
+    """Keep about two chunks per worker slot in flight and record each row as its chunk
+    finishes (a chunk whose task itself failed, e.g. its worker lost, gives ``error``
+    rows).  Only the chunks in flight are on the cluster: a sweep of any size submits
+    its documents as it goes."""
     from distributed import as_completed
 
-    futures = {}
-    for i in todo:
-        sdoc, pdoc = sweep.documents(plan[i])
-        futures[client.submit(run_one, sdoc, pdoc, i, dict(settings), keep, pure=False,
-                              key=f"closedchain-run-{i}-{os.getpid()}-{time.time_ns()}")] = i
+    from closedchain.study.worker import run_chunk
+
+    slots = sum(client.nthreads().values()) or 1
+    chunks = _Chunks(todo, slots)
+    futures: dict[Any, list[int]] = {}
+
+    def submit() -> Any:
+        runs = chunks.next()
+        if not runs:
+            return None
+        items = [(i, *sweep.documents(plan[i])) for i in runs]
+        fut = client.submit(run_chunk, items, dict(settings), keep, pure=False,
+                            key=f"closedchain-runs-{runs[0]}-{runs[-1]}-{time.time_ns()}")
+        futures[fut] = runs
+        return fut
+
+    first = [f for f in (submit() for _ in range(slots)) if f is not None]
+    pending = as_completed(first)
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), unit="run", leave=False, delay=1.0)
     try:
-        for fut in as_completed(futures):
+        for fut in pending:
+            runs = futures.pop(fut)
             try:
-                row = fut.result()
+                done = fut.result()
+                chunks.measured(done["seconds"], len(runs))
+                rows = done["rows"]
             except Exception as exc:  # noqa: BLE001 - a worker lost, a pickling error
-                row = {"run": futures[fut], "worker": "", "status": "error",
-                       "message": f"{type(exc).__name__}: {exc}".splitlines()[0][:300]}
-            record(row)
+                msg = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
+                rows = [{"run": i, "worker": "", "status": "error", "message": msg}
+                        for i in runs]
+            for row in rows:
+                record(row)
             if bar is not None:
-                bar.update(1)
+                bar.update(len(rows))
+            while len(futures) < 2 * slots:
+                nxt = submit()
+                if nxt is None:
+                    break
+                pending.add(nxt)
     except BaseException:
         client.cancel(list(futures), force=True)
         raise

@@ -74,3 +74,14 @@ def run_one(sdoc: Mapping[str, Any], pdoc: Mapping[str, Any], run: int,
         if keep:
             row["trajectory"] = res.columns()
     return row
+
+
+def run_chunk(items: list[tuple[int, Mapping[str, Any], Mapping[str, Any]]],
+              settings: Mapping[str, Any], keep: bool = False) -> dict[str, Any]:
+    """Several runs in one task (``(run, scenario document, parameter document)`` each):
+    ``rows``, one per run as :func:`run_one` gives it, and ``seconds``, the chunk's time
+    on the worker.  Dask's cost per task (a few ms) is then shared by the chunk, while
+    each run keeps its own row and failure."""
+    t0 = time.perf_counter()
+    rows = [run_one(sdoc, pdoc, run, settings, keep) for run, sdoc, pdoc in items]
+    return {"rows": rows, "seconds": time.perf_counter() - t0}
