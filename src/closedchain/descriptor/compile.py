@@ -18,6 +18,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, cast
@@ -474,8 +475,35 @@ def compile_functions(funs: Sequence[ca.Function], name: str
     Returns the callables (each dense, VM fallbacks without a compiler) and the
     library's path (None for the fallback).
     """
-    dense = [_densified(f) for f in funs]
-    library = compile_library(name, dense) if _compiler() is not None else None
+    key = _functions_key(funs, name)
+    hit = _BUILT.get(key)
+    if hit is not None and (hit[1] is None or hit[1].exists()):
+        _BUILT.move_to_end(key)
+        dense, library = hit
+    else:
+        dense = [_densified(f) for f in funs]
+        library = compile_library(name, dense) if _compiler() is not None else None
+        _BUILT[key] = (dense, library)
+        while len(_BUILT) > BUILT_LIMIT:
+            _BUILT.popitem(last=False)
     if library is None:
         return [VMFunction(f) for f in dense], None
+    # new callables each time: a NativeFunction's buffers hold the values it is bound to
     return [NativeFunction(f, library) for f in dense], library
+
+
+BUILT_LIMIT = 32
+"""Sets of functions whose dense forms and library are kept per process."""
+
+_BUILT: OrderedDict[str, tuple[list[ca.Function], Path | None]] = OrderedDict()
+
+
+def _functions_key(funs: Sequence[ca.Function], name: str) -> str:
+    """The functions themselves (their serialization), the compiler and the cache in use:
+    equal functions built for other parameter values (a sweep) share the dense forms and
+    the library, without densifying and hashing the library again."""
+    digest = hashlib.sha256(f"{name}\0{_compiler()}\0{' '.join(FLAGS)}\0{work_dir()}"
+                            .encode())
+    for fun in funs:
+        digest.update(fun.name().encode() + b"\0" + fun.serialize().encode())
+    return digest.hexdigest()
