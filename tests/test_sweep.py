@@ -232,6 +232,9 @@ def test_an_unreachable_scheduler_is_one_clear_error(tmp_path, monkeypatch, caps
     err = capsys.readouterr().err
     assert f"--scheduler tcp://127.0.0.1:{port}: no Dask scheduler reached" in err
     assert "Traceback" not in err
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "o"), "--workers", "2",
+                 "--scheduler", f"tcp://127.0.0.1:{port}"]) == 2
+    assert "give one of the two" in capsys.readouterr().err
 
 
 def test_chunks_cover_every_run_once_and_grow_with_fast_runs():

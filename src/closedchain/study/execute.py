@@ -154,6 +154,9 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
         raise ScenarioError(f"format={file_format!r}: choose one of {', '.join(FORMATS)}")
     if workers is not None and workers < 1:
         raise ScenarioError(f"--workers {workers}: at least 1")
+    if workers is not None and scheduler is not None:
+        raise ScenarioError(f"--workers {workers} with --scheduler {scheduler}: the workers "
+                            "are the cluster's; give one of the two")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ScenarioError(f"--out {out}: exists and is not a folder")

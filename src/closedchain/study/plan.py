@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from closedchain.cache import read_input
-from closedchain.errors import ScenarioError
+from closedchain.errors import ClosedChainError, ScenarioError
 
 if TYPE_CHECKING:
     from closedchain.params import RobotParameters
@@ -192,7 +192,10 @@ def sweep_from_dict(table: Mapping[str, Any], *, base: str | Path = ".",
         scenario = given
     elif isinstance(given, str):
         scen_path = base / given
-        scenario = get_scenario(str(scen_path) if scen_path.suffix == ".toml" else given)
+        try:
+            scenario = get_scenario(str(scen_path) if scen_path.suffix == ".toml" else given)
+        except ClosedChainError as exc:
+            raise ScenarioError(f"{src}: sweep.scenario: {exc}") from None
     else:
         raise ScenarioError(f"{src}: sweep.scenario: a built-in name or a scenario file")
     params: RobotParameters
@@ -204,7 +207,10 @@ def sweep_from_dict(table: Mapping[str, Any], *, base: str | Path = ".",
     elif isinstance(given_p, Mapping):
         params = parameters_from_dict(given_p, source=f"{src}: sweep.params")
     elif isinstance(given_p, str | Path):
-        params = load_parameters(base / str(given_p))
+        try:
+            params = load_parameters(base / str(given_p))
+        except ClosedChainError as exc:
+            raise ScenarioError(f"{src}: sweep.params: {exc}") from None
     else:
         raise ScenarioError(f"{src}: sweep.params: a parameter file")
     pdoc = parameters_to_dict(params)
