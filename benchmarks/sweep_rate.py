@@ -9,10 +9,11 @@ A 100-run S2 (``torque``) sweep, two kinds of axis:
 each on a local cluster of 1 and of 2 worker processes (the wall time of the whole
 ``run_sweep`` call, the cluster's start included) and on a running cluster of a
 scheduler and two separately started workers on 127.0.0.1 (twice: the second pass
-finds the workers' closed loops built).  Against it, one warm ``simulate`` of the same
+finds the workers' closed loops built; then 1000 runs, where the fixed costs of a
+sweep -- the tables, the figure -- are spread thin).  Against it, one warm ``simulate`` of the same
 run in this process, and one with a robot it has not seen.
 
-    PYTHONPATH=src .venv/bin/python benchmarks/sweep_rate.py      # ~2 min
+    PYTHONPATH=src .venv/bin/python benchmarks/sweep_rate.py      # ~1 min
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def main() -> None:
     print(f"single simulate of S2 (dt 1e-3) in this process: warm {warm * 1e3:.2f} ms "
           f"({with_f * 1e3:.2f} ms with max |F| read), a robot not seen before "
           f"{new * 1e3:.1f} ms")
-    lines = ["| axis (100 runs) | where | wall s | runs/s | worker ms per run |",
+    lines = ["| axis | where | wall s | runs/s | worker ms per run |",
              "|---|---|---|---|---|"]
     with tempfile.TemporaryDirectory() as tmp_s, loopback_cluster(2) as address:
         tmp = Path(tmp_s)
@@ -79,11 +80,13 @@ def main() -> None:
             cases = [("local, 1 worker", {"workers": 1}, 1),
                      ("local, 2 workers", {"workers": 2}, 2),
                      ("cluster of 2, pass 1", {"scheduler": address}, 2),
-                     ("cluster of 2, pass 2", {"scheduler": address}, 2)]
+                     ("cluster of 2, pass 2", {"scheduler": address}, 2),
+                     ("cluster of 2, 1000 runs", {"scheduler": address}, 2)]
             for k, (label, opts, slots) in enumerate(cases):
-                wall = _wall(path, 100, tmp / f"{path}-{k}", opts)
-                line = (f"| `{path}` | {label} | {wall:.2f} | {100 / wall:.0f} | "
-                        f"{slots * wall * 10:.1f} |")
+                n = 1000 if "1000" in label else 100
+                wall = _wall(path, n, tmp / f"{path}-{k}", opts)
+                line = (f"| `{path}` | {label} | {wall:.2f} | {n / wall:.0f} | "
+                        f"{slots * wall / n * 1e3:.1f} |")
                 print(line, flush=True)
                 lines.append(line)
     print("\n".join(lines))
