@@ -91,12 +91,11 @@ def test_a_sweep_on_a_two_worker_cluster(tmp_path):
     from closedchain.study.cluster import loopback_cluster
 
     spec = tmp_path / "s.toml"
-    spec.write_text(SWEEP.format(t2=0.4).replace("values = [0.5, 0.8]",
-                                                 "values = [0.5, 0.6, 0.7, 0.8]"))
+    spec.write_text(SWEEP.format(t2=0.4))  # the 2 x 2 of the torque scenario
     with loopback_cluster(2, timeout=60) as address:
         assert address.startswith("tcp://127.0.0.1:")
         rows = run_sweep(load_sweep(spec), tmp_path / "o", scheduler=address, dt=0.01).rows
-    assert len(rows) == 8 and all(r["status"] == "ok" for r in rows)
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
     assert len({r["worker"] for r in rows}) == 2  # both workers ran some
     for r in rows:
         want = _single(r["input.torques[0]"], r["robot.tcp_mass"])

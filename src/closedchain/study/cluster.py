@@ -21,8 +21,8 @@ LOOPBACK = "127.0.0.1"
 def loopback_cluster(n_workers: int = 2, *, timeout: float = 60.0) -> Iterator[str]:
     """Start ``dask scheduler`` and ``n_workers`` ``dask worker`` processes (one thread
     each), every socket on 127.0.0.1 (the HTTP servers too); yield the scheduler's
-    address once all workers are connected; stop them all on exit (terminate, then kill
-    what is left after ``timeout``)."""
+    address once all workers are connected; stop them all on exit (terminate, the
+    workers first, then kill what is left after ``timeout``)."""
     from distributed import Client
 
     src = str(Path(__file__).resolve().parents[2])
@@ -51,12 +51,17 @@ def loopback_cluster(n_workers: int = 2, *, timeout: float = 60.0) -> Iterator[s
             with Client(address, timeout=f"{timeout}s") as client:
                 client.wait_for_workers(n_workers, timeout=timeout)
             yield address
-        finally:
-            for p in reversed(procs):
-                p.terminate()
-            for p in procs:
-                try:
-                    p.wait(timeout=timeout)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+        finally:  # the workers first (they say goodbye to the scheduler), then it
+            _stop(procs[1:], timeout)
+            _stop(procs[:1], timeout)
+
+
+def _stop(procs: list[subprocess.Popen[bytes]], timeout: float) -> None:
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()

@@ -148,8 +148,9 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
     ``sweep.png`` and ``runs/<run>/summary.json`` (with ``trajectory.csv``/``.npz`` where
     ``keep_trajectories``) in ``out``.  Runs an earlier sweep into ``out`` finished are
     skipped.  On SIGINT/SIGTERM the runs not finished are cancelled, the finished ones
-    written, and :class:`InterruptedSweep` raised."""
+    written, and :class:`InterruptedSweep` (a ``KeyboardInterrupt``) raised."""
     from closedchain.simulation.results import FORMATS, save_run
+
     if file_format not in FORMATS:
         raise ScenarioError(f"format={file_format!r}: choose one of {', '.join(FORMATS)}")
     if workers is not None and workers < 1:
@@ -189,8 +190,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
             with _client(scheduler, workers) as client:
                 _submit_and_collect(client, sweep, plan, todo, settings, keep_trajectories,
                                     record, progress)
-    except Interrupted as exc:
-        interrupted = exc.signal
+    except KeyboardInterrupt as exc:  # the CLI's Interrupted, or Python's own Ctrl-C
+        interrupted = getattr(exc, "signal", "SIGINT")
     finally:
         write_csv(out / "runs.csv", sweep, plan, rows)
         write_parquet(out / "runs.parquet", sweep, plan, rows)
