@@ -48,6 +48,10 @@ def _single(torque: float, tcp_mass: float) -> float:
 def test_a_local_sweep_equals_the_single_runs_and_resumes(tmp_path, capsys):
     spec = tmp_path / "s.toml"
     spec.write_text(SWEEP.format(t2=0.4))
+    dry = ["sweep", str(spec), "--out", str(tmp_path / "o"), "--dt", "0.01", "--dry-run"]
+    assert main(dry) == 0
+    assert "4 runs (2 x 2) of scenario 'torque'; 0 already" in capsys.readouterr().out
+    assert not (tmp_path / "o").exists()  # a dry run runs and writes nothing
     assert main(["sweep", str(spec), "--out", str(tmp_path / "o"), "--workers", "2",
                  "--dt", "0.01"]) == 0
     rows = _rows(tmp_path / "o" / "runs.csv")
@@ -64,6 +68,8 @@ def test_a_local_sweep_equals_the_single_runs_and_resumes(tmp_path, capsys):
     assert main(["sweep", str(spec), "--out", str(tmp_path / "o"), "--workers", "1",
                  "--dt", "0.01"]) == 0
     assert "4 from an earlier sweep" in capsys.readouterr().out
+    assert main(dry) == 0
+    assert "4 already in" in capsys.readouterr().out
 
 
 def test_a_bad_value_fails_its_rows_only(tmp_path, capsys):
@@ -251,3 +257,35 @@ def test_chunks_cover_every_run_once_and_grow_with_fast_runs():
     slow.next()
     slow.measured(3 * TASK_S, 1)  # runs longer than a task's target: one per task
     assert {len(c) for c in iter(slow.next, [])} == {1}
+
+
+def test_a_grown_grid_reuses_the_runs_it_has_and_renumbers_their_folders(tmp_path, capsys):
+    import json
+
+    one = """[sweep]
+scenario = "torque"
+[[sweep.axis]]
+path = "input.torques[0]"
+values = {values}
+"""
+    spec = tmp_path / "s.toml"
+    spec.write_text(one.format(values="[0.2, 0.4]"))
+    out = tmp_path / "o"
+    args = ["sweep", str(spec), "--out", str(out), "--workers", "1", "--dt", "0.05",
+            "--keep-trajectories"]
+    assert main(args) == 0
+    before = {r["input.torques[0]"]: r for r in _rows(out / "runs.csv")}
+    spec.write_text(one.format(values="[0.1, 0.4, 0.3, 0.2]"))  # 0.4 and 0.2 move
+    assert main(args) == 0
+    assert "4 of 4 runs ok (2 from an earlier sweep)" in capsys.readouterr().out
+    rows = _rows(out / "runs.csv")
+    assert [r["input.torques[0]"] for r in rows] == ["0.1", "0.4", "0.3", "0.2"]
+    for r in rows:
+        folder = out / "runs" / r["run"]
+        summary = json.loads((folder / "summary.json").read_text())
+        assert summary["scenario"]["torques"][0] == float(r["input.torques[0]"])
+        kept = np.genfromtxt(folder / "trajectory.csv", delimiter=",", names=True)
+        assert np.all(kept["tau1"] == float(r["input.torques[0]"]))  # the run's own input
+        if r["input.torques[0]"] in before:  # reused as it was
+            assert r["max_abs_F"] == before[r["input.torques[0]"]]["max_abs_F"]
+    assert not list((out / "runs").glob(".renumber-*"))

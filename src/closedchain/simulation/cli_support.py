@@ -87,6 +87,8 @@ def add_commands(add: Any) -> None:
                    help="local worker processes (default: the core count)")
     p.add_argument("--keep-trajectories", action="store_true",
                    help="also write each run's trajectory to runs/<run>/")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print the runs the sweep would do (and those done), run nothing")
     integrator_options(p)
     p.set_defaults(func=cmd_sweep)
 
@@ -193,12 +195,17 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from closedchain.study import InterruptedSweep, load_sweep, run_sweep
+    from closedchain.study.execute import describe
 
     if args.params:
         raise ScenarioError("sweep: give the base parameter file in the sweep file "
                             "(sweep.params)")
     if not str(args.out).strip():
         raise ScenarioError("--out '': give the name of a folder for the results")
+    if args.dry_run:
+        print(describe(load_sweep(args.sweep_file), Path(args.out), method=args.method,
+                       rtol=args.rtol, atol=args.atol, dt=args.dt))
+        return 0
     try:
         result = run_sweep(load_sweep(args.sweep_file), Path(args.out),
                            scheduler=args.scheduler, workers=args.workers,

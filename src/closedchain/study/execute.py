@@ -23,6 +23,7 @@ from closedchain.study.figure import sweep_figure
 from closedchain.study.plan import Sweep, load_sweep, sweep_from_dict
 from closedchain.study.tables import (
     earlier_rows,
+    renumber_runs,
     write_csv,
     write_parquet,
     write_state,
@@ -165,7 +166,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
     settings = {"method": method, "rtol": rtol, "atol": atol, "dt": dt}
     fingerprint = sweep.fingerprint(settings)
     plan = sweep.runs()
-    rows: dict[int, dict[str, Any]] = earlier_rows(out, sweep, plan, fingerprint)
+    rows, moves = earlier_rows(out, sweep, plan, fingerprint)
+    renumber_runs(out / "runs", moves)
     todo = [i for i in range(len(plan)) if i not in rows]
     interrupted: str | None = None
     last_flush = time.monotonic()
@@ -174,6 +176,10 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
         nonlocal last_flush
         summary, traj = row.pop("summary", None), row.pop("trajectory", None)
         where = out / "runs" / str(row["run"])
+        for stale in where.glob("trajectory.*"):  # another run's, or another format's
+            stale.unlink()
+        if summary is None and (where / "summary.json").exists():
+            (where / "summary.json").unlink()
         if traj is not None and summary is not None:
             save_run(where, traj[0], traj[1], summary, file_format)
         elif summary is not None:
@@ -288,6 +294,32 @@ def _submit_and_collect(client: Any, sweep: Sweep, plan: list[dict[str, Any]],
     finally:
         if bar is not None:
             bar.close()
+
+
+def describe(sweep: Sweep, out: str | Path, *, method: str = DEFAULT_METHOD,
+             rtol: float | None = None, atol: float | None = None, dt: float = DEFAULT_DT,
+             first: int = 10) -> str:
+    """What :func:`run_sweep` would do, without running anything (``--dry-run``): the
+    number of runs, the axes, how many ``out`` already has, and the first runs."""
+    from closedchain.study.tables import cell
+
+    plan = sweep.runs()
+    out = Path(out)
+    settings = {"method": method, "rtol": rtol, "atol": atol, "dt": dt}
+    done, _ = earlier_rows(out, sweep, plan, sweep.fingerprint(settings))
+    shape = (" x ".join(str(len(a.values)) for a in sweep.axes) if sweep.mode == "grid"
+             else f"{sweep.samples} random draws (seed {sweep.seed})")
+    lines = [f"{len(plan)} runs ({shape}) of scenario '{sweep.scenario_doc['scenario']['name']}'"
+             f"; {len(done)} already in {out / 'runs.csv'}, {len(plan) - len(done)} to run"]
+    for a in sweep.axes:
+        vals = ", ".join(cell(v) for v in a.values[:8]) + (", ..." if len(a.values) > 8
+                                                          else "")
+        lines.append(f"  {a.path}: {len(a.values)} values ({vals})")
+    lines.append("run  " + "  ".join(a.path for a in sweep.axes) + "  (first runs)")
+    for i, values in enumerate(plan[:first]):
+        mark = " (done)" if i in done else ""
+        lines.append(f"{i:<4} " + "  ".join(cell(values[a.path]) for a in sweep.axes) + mark)
+    return "\n".join(lines)
 
 
 def sweep(spec: str | Path | Mapping[str, Any] | Sweep, out: str | Path = "out/sweep",

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -78,13 +79,16 @@ def write_state(path: Path, plan: Sequence[Mapping[str, Value]], rows: Rows,
 
 
 def earlier_rows(out: Path, sweep: Sweep, plan: Sequence[Mapping[str, Value]],
-                 fingerprint: str) -> dict[int, dict[str, Any]]:
-    """The ``ok`` rows of an earlier sweep into ``out`` whose axis values are this plan's
-    (failed runs are run again).  A folder holding another sweep's results (another
-    fingerprint) is refused rather than overwritten."""
+                 fingerprint: str) -> tuple[dict[int, dict[str, Any]], dict[int, int]]:
+    """The ``ok`` rows of an earlier sweep into ``out``, by this plan's run numbers, and
+    the renumbering ``{earlier run: run}`` they need: a row is reused where its axis
+    values are those of a planned run (the grid may have grown or been reordered since:
+    :func:`renumber_runs` moves the folders ``runs/<run>``); failed runs run again.
+    A folder holding another sweep's results (other documents, axis paths or integrator
+    settings) is refused rather than overwritten."""
     runs_csv, state = out / "runs.csv", out / "sweep.json"
     if not runs_csv.exists():
-        return {}
+        return {}, {}
     try:
         earlier = json.loads(state.read_text()).get("fingerprint")
     except (OSError, ValueError, AttributeError):
@@ -93,21 +97,47 @@ def earlier_rows(out: Path, sweep: Sweep, plan: Sequence[Mapping[str, Value]],
         raise ScenarioError(f"--out {out}: holds the results of another sweep (other "
                             "documents, axes or integrator settings); give another --out "
                             "or remove that folder")
-    found: dict[int, dict[str, Any]] = {}
+    old: dict[tuple[str, ...], list[tuple[int, dict[str, Any]]]] = {}
     with runs_csv.open(newline="") as fh:
         for rec in csv.DictReader(fh):
             try:
-                i = int(rec["run"])
+                j = int(rec["run"])
             except (KeyError, TypeError, ValueError):
                 continue
-            if not (0 <= i < len(plan) and rec.get("status") == "ok" and all(
-                    rec.get(a.path) == cell(plan[i][a.path]) for a in sweep.axes)):
+            if rec.get("status") != "ok":
                 continue
-            row: dict[str, Any] = {"run": i, "worker": rec.get("worker", ""),
-                                   "status": "ok", "message": rec.get("message", ""),
-                                   "resumed": True}
+            row: dict[str, Any] = {"worker": rec.get("worker", ""), "status": "ok",
+                                   "message": rec.get("message", ""), "resumed": True}
             for key in METRICS:
                 val = rec.get(key) or ""
                 row[key] = float(val) if val else None
-            found[i] = row
-    return found
+            old.setdefault(tuple(rec.get(a.path) or "" for a in sweep.axes), []).append(
+                (j, row))
+    found: dict[int, dict[str, Any]] = {}
+    moves: dict[int, int] = {}
+    for i, values in enumerate(plan):
+        cands = old.get(tuple(cell(values[a.path]) for a in sweep.axes))
+        if not cands:
+            continue
+        pick = next((k for k, (j, _) in enumerate(cands) if j == i), 0)
+        j, row = cands.pop(pick)
+        found[i] = {"run": i, **row}
+        if j != i:
+            moves[j] = i
+    return found, moves
+
+
+def renumber_runs(runs: Path, moves: Mapping[int, int]) -> None:
+    """``runs/<old>`` to ``runs/<new>`` for each move, in two passes (through hidden
+    names), so that numbers taken by one another do not collide."""
+    if not moves or not runs.is_dir():
+        return
+    for j in moves:
+        if (runs / str(j)).is_dir():
+            (runs / str(j)).rename(runs / f".renumber-{j}")
+    for j, i in moves.items():
+        src, dst = runs / f".renumber-{j}", runs / str(i)
+        if src.is_dir():
+            if dst.is_dir():  # a run not reused: its results are made again
+                shutil.rmtree(dst)
+            src.rename(dst)
