@@ -45,6 +45,11 @@ def test_the_compiled_s3_reference_equals_the_python_one_in_every_segment():
         want = np.array([py(seg.inside(t)).copy() for t in times])
         # positions ~0.3 m, speeds ~0.1 m/s, accelerations ~0.1 m/s^2: a few ulp
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
+        # many samples at once: the drive's compiled C loop instead of CasADi's VM
+        many = rng.uniform(seg.ta, seg.tb, compiled.NATIVE_DRIVE_MIN + 1)
+        got_c = comp.values(many, np.repeat(theta[:, None], many.size, axis=1))
+        want_c = np.array([py(seg.inside(t)).copy() for t in many])
+        np.testing.assert_allclose(got_c, want_c, rtol=0, atol=1e-14)
     assert np.any(np.abs(got[:, 6]) == 10.0)  # the prestress step is in the last pieces
 
 

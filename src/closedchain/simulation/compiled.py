@@ -78,7 +78,12 @@ class CompiledDrive:
         """``w`` at many times (one row each), ``thetas`` one column per time."""
         if not t.size:
             return np.zeros((0, self.size))
-        out = (fn or self.fn).map(t.size)(t[None, :], thetas)
+        if self.key[:1] == ("constant",) and fn in (None, self.fn):  # w = theta
+            return np.array(thetas, float).reshape(self.size, t.size).T.copy()
+        fun = fn or self.fn
+        if t.size >= NATIVE_DRIVE_MIN:  # many samples: the drive's own compiled loop
+            return _native_drive(fun).many([t[:, None], np.asarray(thetas, float).T], {})
+        out = _mapped(fun, t.size)(t[None, :], thetas)
         return np.array(out).reshape(self.size, t.size).T
 
 
@@ -96,6 +101,38 @@ def constant_drive(value: np.ndarray) -> CompiledDrive:
 
 
 _DRIVE_FUNCTIONS: dict[tuple[Any, ...], ca.Function] = {}
+
+_MAPS: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
+
+
+NATIVE_DRIVE_MIN = 256
+"""From this many samples on, the drive at the samples (for the joint forces, inputs and
+references of a result) is computed by the drive's compiled C loop, not CasADi's VM."""
+
+_NATIVE: dict[int, tuple[ca.Function, Any]] = {}
+
+
+def _native_drive(fn: ca.Function) -> Any:
+    """The drive function compiled to C (one library per kind, cached on disk like the
+    closed loop's), with its bulk loop; CasADi's VM without a compiler."""
+    from closedchain.descriptor.compile import compile_functions
+
+    hit = _NATIVE.get(id(fn))
+    if hit is None or hit[0] is not fn:
+        if len(_NATIVE) > 64:
+            _NATIVE.clear()
+        hit = _NATIVE[id(fn)] = (fn, compile_functions([fn], "cc_drive")[0][0])
+    return hit[1]
+
+
+def _mapped(fn: ca.Function, n: int) -> ca.Function:
+    """``fn.map(n)``, built once per function and size (it keeps ``fn`` alive)."""
+    hit = _MAPS.get((id(fn), n))
+    if hit is None or hit[0] is not fn:
+        if len(_MAPS) > 256:
+            _MAPS.clear()
+        hit = _MAPS[(id(fn), n)] = (fn, fn.map(n))
+    return hit[1]
 
 
 def _drive_function(key: tuple[Any, ...], build: Callable[[], ca.Function]) -> ca.Function:
