@@ -183,6 +183,8 @@ def test_python_sweep_parquet_and_kept_trajectories_equal_the_single_runs(tmp_pa
         forces = np.column_stack([kept[n] for n in ("F1x", "F1y", "F2x", "F2y")])  # robot.md
         assert np.allclose(forces, single.F, rtol=1e-9, atol=1e-12)
         assert row["max_abs_F"] == pytest.approx(float(np.max(np.abs(single.F))), rel=1e-9)
+        assert 0 < row["min_health"] <= 1
+        assert row["min_health"] == pytest.approx(float(np.min(single.health)), rel=1e-9)
     parquet = pq.read_table(tmp_path / "o" / "runs.parquet").to_pydict()
     csv_rows = _rows(tmp_path / "o" / "runs.csv")
     assert parquet["run"] == [0, 1] and parquet["input.torques[1]"] == [-0.1, 0.15]

@@ -17,7 +17,7 @@ from closedchain.study.plan import Axis, Sweep, Value
 from closedchain.study.tables import Rows, cell
 
 UNITS = {"wall_time_s": "s", "max_constraint_residual": "m", "max_abs_tau": "N m",
-         "max_abs_F": "N", "max_tracking_error": "m"}
+         "max_abs_F": "N", "max_tracking_error": "m", "min_health": "1"}
 """SI units of the numbers of a row (robot.md's conventions)."""
 
 MAX_PANELS = 12

@@ -9,8 +9,10 @@ from typing import Any, cast
 import numpy as np
 
 METRICS = ("wall_time_s", "max_constraint_residual", "max_abs_tau", "max_abs_F",
-           "max_tracking_error")
-"""The numbers of a row (issue 11): the integration's wall time and the run's peaks."""
+           "max_tracking_error", "min_health")
+"""The numbers of a row (issue 11): the integration's wall time, the run's peaks and
+``min_health``, the smallest singularity measure along the run (in [0, 1]: 0 where the
+coupling matrix or the TCP controller's decoupling matrix is singular)."""
 
 
 def _worker_name() -> str:
@@ -32,7 +34,8 @@ def _peaks(res: Any) -> dict[str, float | None]:
             "max_constraint_residual": res.max_constraint_residual,
             "max_abs_tau": peak(res.tau), "max_abs_F": peak(res.F),
             "max_tracking_error": (None if err is None or not err.size else
-                                   float(np.max(np.linalg.norm(err, axis=1))))}
+                                   float(np.max(np.linalg.norm(err, axis=1)))),
+            "min_health": float(np.min(res.health)) if res.t.size else None}
 
 
 def run_one(sdoc: Mapping[str, Any], pdoc: Mapping[str, Any], run: int,
