@@ -95,3 +95,17 @@ def test_readme_sweep_example_runs_and_its_rows_are_the_single_runs(tmp_path, mo
         single = cc.simulate("torque", default_parameters().with_changes(
             tcp_mass=row["robot.tcp_mass"]))
         assert math.isclose(row["max_abs_F"], float(np.max(np.abs(single.F))), rel_tol=1e-9)
+
+
+def test_readme_sweep_file_example_loads_as_described(tmp_path):
+    """The README's sweep file: two axes, the second a range of four TCP masses."""
+    from closedchain.study import load_sweep
+
+    block = next(b for b in _toml_blocks() if "[sweep]" in b)
+    f = tmp_path / "study.toml"
+    f.write_text(block)
+    sweep = load_sweep(f)
+    assert [a.path for a in sweep.axes] == ["input.torques[0]", "robot.tcp_mass"]
+    np.testing.assert_allclose(sweep.axes[1].values, (0.5, 0.6, 0.7, 0.8), rtol=0,
+                               atol=1e-15)  # linspace's ends exact, the middle to an ulp
+    assert len(sweep.runs()) == 8
