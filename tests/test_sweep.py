@@ -291,3 +291,31 @@ values = {values}
         if r["input.torques[0]"] in before:  # reused as it was
             assert r["max_abs_F"] == before[r["input.torques[0]"]]["max_abs_F"]
     assert not list((out / "runs").glob(".renumber-*"))
+
+
+def test_params_on_the_command_line_are_the_base_robot(tmp_path, capsys):
+    """``--params`` gives the base parameter file (the sweep file naming one too is one
+    clear error); the swept key still overrides it."""
+    params = cc.default_parameters().with_changes(tcp_mass=0.65)
+    robot = tmp_path / "robot.toml"
+    cc.save_parameters(params, robot)
+    spec = tmp_path / "s.toml"
+    spec.write_text('[sweep]\nscenario = "torque"\n[[sweep.axis]]\n'
+                    'path = "input.torques[0]"\nvalues = [0.3]\n')
+    out = tmp_path / "o"
+    assert main(["sweep", str(spec), "--params", str(robot), "--out", str(out),
+                 "--workers", "1", "--dt", "0.01"]) == 0
+    (row,) = _rows(out / "runs.csv")
+    import dataclasses
+
+    from closedchain.simulation.scenario import S2
+
+    single = cc.simulate(dataclasses.replace(S2, torques=(0.3, *S2.torques[1:])), params,
+                         dt=0.01)
+    assert float(row["max_abs_F"]) == pytest.approx(float(np.max(np.abs(single.F))),
+                                                    rel=1e-9)
+    spec.write_text(spec.read_text().replace('scenario = "torque"',
+                                             'scenario = "torque"\nparams = "robot.toml"'))
+    capsys.readouterr()
+    assert main(["sweep", str(spec), "--params", str(robot), "--out", str(out)]) == 2
+    assert "give one of the two" in capsys.readouterr().err

@@ -199,7 +199,11 @@ EPILOG = {
     "  closedchain simulate --example four_bar --out out/fb",
     "workspace": "example:\n  closedchain workspace --resolution 60 --out out/atlas",
     "scenario": "example:\n  closedchain scenario show paper > my_paper.toml",
-    "sweep": "example:\n  closedchain sweep study.toml --workers 2 --out out/study",
+    "sweep": "example:\n  closedchain sweep study.toml --workers 2 --out out/study\n"
+             "  closedchain sweep study.toml --params robot.toml --dry-run\n"
+             "  closedchain sweep study.toml --scheduler tcp://10.0.0.5:8786\n"
+             "(a sweep file: [sweep] scenario = ..., [[sweep.axis]] path = ..., values = "
+             "[...]; see the README)",
 }
 
 

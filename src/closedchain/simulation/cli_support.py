@@ -197,17 +197,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from closedchain.study import InterruptedSweep, load_sweep, run_sweep
     from closedchain.study.execute import describe
 
-    if args.params:
-        raise ScenarioError("sweep: give the base parameter file in the sweep file "
-                            "(sweep.params)")
     if not str(args.out).strip():
         raise ScenarioError("--out '': give the name of a folder for the results")
+    sweep = load_sweep(args.sweep_file, args.params)
     if args.dry_run:
-        print(describe(load_sweep(args.sweep_file), Path(args.out), method=args.method,
-                       rtol=args.rtol, atol=args.atol, dt=args.dt))
+        print(describe(sweep, Path(args.out), method=args.method, rtol=args.rtol,
+                       atol=args.atol, dt=args.dt))
         return 0
     try:
-        result = run_sweep(load_sweep(args.sweep_file), Path(args.out),
+        result = run_sweep(sweep, Path(args.out),
                            scheduler=args.scheduler, workers=args.workers,
                            method=args.method, rtol=args.rtol, atol=args.atol, dt=args.dt,
                            keep_trajectories=args.keep_trajectories,

@@ -142,8 +142,10 @@ def _targets(doc: Any, parts: list[str | int], path: str, where: str) -> list[tu
     return last
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """Read and check a sweep file (every path is checked before any run starts)."""
+def load_sweep(path: str | Path, params: str | Path | None = None) -> Sweep:
+    """Read and check a sweep file (every path is checked before any run starts);
+    ``params``, a base parameter file given apart from it (``--params``), where the file
+    names none."""
     path = Path(path)
     src = str(path)
     try:
@@ -158,7 +160,13 @@ def load_sweep(path: str | Path) -> Sweep:
     if unknown:
         raise ScenarioError(f"{src}: unknown table(s) {sorted(unknown)}: a sweep file has "
                             "[sweep] and [[sweep.axis]]")
-    return sweep_from_dict(data["sweep"], base=path.parent, source=src)
+    table = data["sweep"]
+    if params is not None:
+        if "params" in table:
+            raise ScenarioError(f"{src}: names sweep.params = {table['params']!r}, and "
+                                f"--params {params} is given too: give one of the two")
+        table = {**table, "params": str(Path(params).resolve())}
+    return sweep_from_dict(table, base=path.parent, source=src)
 
 
 def sweep_from_dict(table: Mapping[str, Any], *, base: str | Path = ".",
