@@ -319,3 +319,46 @@ def test_params_on_the_command_line_are_the_base_robot(tmp_path, capsys):
     capsys.readouterr()
     assert main(["sweep", str(spec), "--params", str(robot), "--out", str(out)]) == 2
     assert "give one of the two" in capsys.readouterr().err
+
+
+def test_a_cluster_whose_workers_lack_closedchain_is_one_clear_error(tmp_path):
+    """A worker that cannot import closedchain (here a module of that name that fails)
+    is found before any run; scheduler and worker on 127.0.0.1, stopped here."""
+    import json
+
+    blocker = tmp_path / "block"
+    blocker.mkdir()
+    (blocker / "closedchain.py").write_text("raise ImportError('no closedchain here')\n")
+    http = ["--no-dashboard", "--dashboard-address", "127.0.0.1:0"]
+    sched_file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                               "--host", "127.0.0.1", "--port", "0", "--scheduler-file",
+                               str(sched_file), *http],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.time() + 60
+        while not sched_file.exists() and time.time() < deadline:
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        env = {**os.environ, "PYTHONPATH": str(blocker)}
+        procs.append(subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
+             "--nthreads", "1", "--host", "127.0.0.1", *http], env=env,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        with Client(address, timeout="60s") as client:
+            client.wait_for_workers(1, timeout=60)
+        spec = tmp_path / "s.toml"
+        spec.write_text(SWEEP.format(t2=0.4))
+        with pytest.raises(ScenarioError, match="a worker cannot run closedchain.*install"):
+            run_sweep(load_sweep(spec), tmp_path / "o", scheduler=address, dt=0.05)
+        assert not (tmp_path / "o" / "runs.csv").exists()  # refused before anything
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()

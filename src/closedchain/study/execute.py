@@ -9,7 +9,7 @@ import logging
 import os
 import time
 from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -117,7 +117,29 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
                             f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
                             ) from None
     with client:
+        _check_workers(client, scheduler)
         yield client
+
+
+def _check_workers(client: Any, scheduler: str) -> None:
+    """Every worker of the cluster imports this closedchain (the same version), or one
+    clear error before any run."""
+    import closedchain
+    from closedchain.study.worker import closedchain_version
+
+    try:
+        versions = client.run(closedchain_version)
+    except Exception as exc:  # noqa: BLE001 - whatever the worker could not do
+        raise ScenarioError(f"--scheduler {scheduler}: a worker cannot run closedchain "
+                            f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]}); "
+                            "install it where the workers run") from None
+    if not versions:
+        raise ScenarioError(f"--scheduler {scheduler}: the cluster has no workers")
+    other = {w: v for w, v in versions.items() if v != closedchain.__version__}
+    if other:
+        w, v = next(iter(other.items()))
+        raise ScenarioError(f"--scheduler {scheduler}: worker {w} runs closedchain {v}, "
+                            f"this is {closedchain.__version__}; install the same version")
 
 
 @contextmanager
@@ -167,7 +189,6 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
     fingerprint = sweep.fingerprint(settings)
     plan = sweep.runs()
     rows, moves = earlier_rows(out, sweep, plan, fingerprint)
-    renumber_runs(out / "runs", moves)
     todo = [i for i in range(len(plan)) if i not in rows]
     interrupted: str | None = None
     last_flush = time.monotonic()
@@ -191,19 +212,21 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
             write_state(out / "sweep.json", plan, rows, fingerprint, "running")
             last_flush = time.monotonic()
 
-    try:
-        if todo:
-            with _client(scheduler, workers) as client:
+    # the cluster first: one that cannot run the sweep is refused before anything is written
+    with _client(scheduler, workers) if todo else nullcontext() as client:
+        try:
+            renumber_runs(out / "runs", moves)  # runs.csv follows in the finally
+            if client is not None:
                 _submit_and_collect(client, sweep, plan, todo, settings, keep_trajectories,
                                     record, progress)
-    except KeyboardInterrupt as exc:  # the CLI's Interrupted, or Python's own Ctrl-C
-        interrupted = getattr(exc, "signal", "SIGINT")
-    finally:
-        write_csv(out / "runs.csv", sweep, plan, rows)
-        write_parquet(out / "runs.parquet", sweep, plan, rows)
-        write_state(out / "sweep.json", plan, rows, fingerprint, interrupted)
-        if rows:
-            sweep_figure(out / "sweep.png", sweep, plan, rows, sweep.plot)
+        except KeyboardInterrupt as exc:  # the CLI's Interrupted, or Python's own Ctrl-C
+            interrupted = getattr(exc, "signal", "SIGINT")
+        finally:
+            write_csv(out / "runs.csv", sweep, plan, rows)
+            write_parquet(out / "runs.parquet", sweep, plan, rows)
+            write_state(out / "sweep.json", plan, rows, fingerprint, interrupted)
+            if rows:
+                sweep_figure(out / "sweep.png", sweep, plan, rows, sweep.plot)
     if interrupted:
         raise InterruptedSweep(interrupted, len(rows), len(plan), out)
     result_rows = tuple({**{a.path: plan[i][a.path] for a in sweep.axes}, **rows[i]}

@@ -15,6 +15,13 @@ METRICS = ("wall_time_s", "max_constraint_residual", "max_abs_tau", "max_abs_F",
 coupling matrix or the TCP controller's decoupling matrix is singular)."""
 
 
+def closedchain_version() -> str:
+    """The closedchain a worker imports (checked before a sweep on a cluster)."""
+    import closedchain
+
+    return closedchain.__version__
+
+
 def _worker_name() -> str:
     try:
         from distributed import get_worker
