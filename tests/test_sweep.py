@@ -362,3 +362,37 @@ def test_a_cluster_whose_workers_lack_closedchain_is_one_clear_error(tmp_path):
                 p.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+def test_poles_are_swept_in_the_scenario_and_in_the_parameter_file(tmp_path):
+    """``controller.tracking_poles[*]`` of S3 (the scenario names none: the parameter
+    file's are put there) and ``params.controller.coupling_poles[*]`` of S2, each row
+    equal to the single run with those poles."""
+    import dataclasses
+
+    from closedchain.params import ControllerParameters
+    from closedchain.simulation.scenario import S3
+
+    s3 = dataclasses.replace(S3, duration=1.0)
+    res = cc.sweep({"scenario": s3, "axis": [{"path": "controller.tracking_poles[*]",
+                                               "values": [-4.0, -7.0]}]},
+                   tmp_path / "a", workers=1, dt=0.05)
+    for row in res.rows:
+        pole = row["controller.tracking_poles[*]"]
+        single = cc.simulate(dataclasses.replace(s3, controller=dataclasses.replace(
+            s3.controller, tracking_poles=(pole, pole))), dt=0.05)
+        assert row["max_abs_tau"] == pytest.approx(float(np.max(np.abs(single.tau))),
+                                                   rel=1e-9)
+    assert res.rows[0]["max_abs_tau"] != pytest.approx(res.rows[1]["max_abs_tau"], rel=1e-3)
+    # S3 starts off N: the coupling poles shape the constraint forces that pull it back
+    res = cc.sweep({"scenario": s3, "axis": [
+        {"path": "params.controller.coupling_poles[*]", "values": [-15.0, -40.0]}]},
+        tmp_path / "b", workers=1, dt=0.01)
+    base = cc.default_parameters()
+    for row in res.rows:
+        pole = row["params.controller.coupling_poles[*]"]
+        params = base.with_changes(controller=ControllerParameters(
+            coupling_poles=(pole, pole), tracking_poles=base.controller.tracking_poles))
+        single = cc.simulate(s3, params, dt=0.01)
+        assert row["max_abs_F"] == pytest.approx(float(np.max(np.abs(single.F))), rel=1e-9)
+    assert res.rows[0]["max_abs_F"] != pytest.approx(res.rows[1]["max_abs_F"], rel=1e-3)

@@ -18,7 +18,10 @@ layouts name it, ``[i]`` the i-th element or table, ``[*]`` all of them::
     values = [0.5, 0.8]
 
 A built-in scenario is addressed through its file form (``closedchain scenario show
-NAME``).  Every path is checked against the documents before any run starts.
+NAME``); a scenario with a controller has its poles there (the parameter file's where
+it names none, as in the run).  ``params.…`` addresses the whole parameter file, e.g.
+``params.controller.coupling_poles[*]``.  Every path is checked against the documents
+before any run starts.
 """
 
 from __future__ import annotations
@@ -70,6 +73,10 @@ class Sweep:
     seed: int = 0
     source: str = "<sweep>"
     plot: str = "max_abs_F"
+    #: keys of the scenario's controller table put in from the parameter file (its
+    #: poles), so that a path can address them; a run without such an axis leaves them
+    #: to the parameter file again (where ``params.controller.…`` may be swept)
+    filled: tuple[str, ...] = ()
 
     def runs(self) -> list[dict[str, Value]]:
         """The axis values of every run, in order: the grid's product (the last axis
@@ -85,9 +92,12 @@ class Sweep:
         """The scenario and parameter documents of one run (copies, values put in)."""
         sdoc, pdoc = copy.deepcopy(self.scenario_doc), copy.deepcopy(self.params_doc)
         for path, value in values.items():
-            doc = pdoc if path.startswith("robot.") else sdoc
-            for container, key in _targets(doc, _parts(path, self.source), path, self.source):
+            doc, parts = _document(path, pdoc, sdoc, self.source)
+            for container, key in _targets(doc, parts, path, self.source):
                 container[key] = value
+        for key in self.filled:
+            if not any(_parts(p, self.source)[:2] == ["controller", key] for p in values):
+                del sdoc["controller"][key]
         return sdoc, pdoc
 
     def fingerprint(self, settings: Mapping[str, Any]) -> str:
@@ -97,6 +107,20 @@ class Sweep:
         text = json.dumps([self.scenario_doc, self.params_doc, [a.path for a in self.axes],
                            dict(settings)], sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _document(path: str, pdoc: dict[str, Any], sdoc: dict[str, Any], where: str
+              ) -> tuple[dict[str, Any], list[str | int]]:
+    """The document a path addresses and its parts in it: ``robot.…`` the parameter
+    file's robot, ``params.…`` the whole parameter file (its ``[controller]`` poles too),
+    anything else the scenario file."""
+    parts = _parts(path, where)
+    if parts[0] == "params":
+        if len(parts) < 2:
+            raise ScenarioError(f"{where}: path {path!r}: params. is followed by a key of "
+                                "the parameter file, e.g. params.controller.coupling_poles[0]")
+        return pdoc, parts[1:]
+    return (pdoc if parts[0] == "robot" else sdoc), parts
 
 
 def _parts(path: str, where: str) -> list[str | int]:
@@ -246,14 +270,22 @@ def sweep_from_dict(table: Mapping[str, Any], *, base: str | Path = ".",
     plot = table.get("plot", "max_abs_F")
     if plot not in METRICS:
         raise ScenarioError(f"{src}: sweep.plot {plot!r}: one of {', '.join(METRICS)}")
-    sweep = Sweep(scenario_file_dict(scenario), pdoc, axes, mode,
-                  int(table.get("samples", 0)), int(table.get("seed", 0)), src, plot)
+    sdoc = scenario_file_dict(scenario)
+    ctrl = sdoc.get("controller")
+    filled = []
+    if isinstance(ctrl, dict):  # the poles the run uses, so that they can be swept there
+        for key in ("tracking_poles", "coupling_poles"):
+            if key not in ctrl:
+                ctrl[key] = list(pdoc["controller"][key])
+                filled.append(key)
+    sweep = Sweep(sdoc, pdoc, axes, mode, int(table.get("samples", 0)),
+                  int(table.get("seed", 0)), src, plot, tuple(filled))
     if mode == "random" and sweep.samples <= 0:
         raise ScenarioError(f"{src}: sweep.samples: a positive number of runs for "
                             "mode = \"random\"")
     for ax in axes:  # every path exists, before any run
-        doc = sweep.params_doc if ax.path.startswith("robot.") else sweep.scenario_doc
-        _targets(doc, _parts(ax.path, src), ax.path, src)
+        doc, parts = _document(ax.path, sweep.params_doc, sweep.scenario_doc, src)
+        _targets(doc, parts, ax.path, src)
     return sweep
 
 
