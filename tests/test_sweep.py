@@ -396,3 +396,23 @@ def test_poles_are_swept_in_the_scenario_and_in_the_parameter_file(tmp_path):
         single = cc.simulate(s3, params, dt=0.01)
         assert row["max_abs_F"] == pytest.approx(float(np.max(np.abs(single.F))), rel=1e-9)
     assert res.rows[0]["max_abs_F"] != pytest.approx(res.rows[1]["max_abs_F"], rel=1e-3)
+
+
+def test_a_built_in_scenario_keeps_its_rules_on_another_robot(tmp_path):
+    """The torque scenario on a 2-arm robot: its torques are cycled to two arms, as in
+    ``closedchain simulate torque --params two-arms.toml`` (a scenario file would be
+    refused); each row equals that single run."""
+    import dataclasses
+
+    from closedchain.simulation.scenario import S2
+
+    two = cc.default_parameters(2)
+    res = cc.sweep({"scenario": "torque", "params": two,
+                    "axis": [{"path": "input.torques[1]", "values": [0.05, -0.2]}]},
+                   tmp_path / "o", workers=1, dt=0.01)
+    assert res.ok == 2, [r["message"] for r in res.rows]
+    for row in res.rows:
+        sc = dataclasses.replace(S2, torques=(S2.torques[0], row["input.torques[1]"],
+                                              *S2.torques[2:]))
+        single = cc.simulate(sc, two, dt=0.01)
+        assert row["max_abs_F"] == pytest.approx(float(np.max(np.abs(single.F))), rel=1e-9)

@@ -196,7 +196,7 @@ def _prepare_run(params: RobotParameters, sc: Scenario, dt: float, prestress: bo
             raise ScenarioError(f"{src}: input.torques has {len(torques)} entries for a "
                                 f"{n}-arm robot")
         torques = tuple(np.resize(np.asarray(torques, float), n))
-        notes.append(f"built-in torques cycled to {n} arms: {list(torques)}")
+        notes.append(f"built-in torques cycled to {n} arms: {[float(v) for v in torques]}")
     n_samples = int(math.floor(sc.duration / dt + 1e-9)) + 1
     core.check_samples(n_samples, f"{src}: duration {sc.duration:g} s at --dt {dt:g} s gives ",
                        "--dt")

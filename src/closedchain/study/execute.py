@@ -279,7 +279,7 @@ def _submit_and_collect(client: Any, sweep: Sweep, plan: list[dict[str, Any]],
         if not runs:
             return None
         items = [(i, *sweep.documents(plan[i])) for i in runs]
-        fut = client.submit(run_chunk, items, dict(settings), keep, pure=False,
+        fut = client.submit(run_chunk, items, dict(settings), keep, sweep.builtin, pure=False,
                             key=f"closedchain-runs-{runs[0]}-{runs[-1]}-{time.time_ns()}")
         futures[fut] = runs
         return fut

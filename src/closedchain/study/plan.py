@@ -77,6 +77,9 @@ class Sweep:
     #: poles), so that a path can address them; a run without such an axis leaves them
     #: to the parameter file again (where ``params.controller.…`` may be swept)
     filled: tuple[str, ...] = ()
+    #: the scenario is a built-in one: its runs keep the built-in rules (torques cycled
+    #: to the robot's number of arms, as ``closedchain simulate torque`` does)
+    builtin: bool = False
 
     def runs(self) -> list[dict[str, Value]]:
         """The axis values of every run, in order: the grid's product (the last axis
@@ -279,7 +282,8 @@ def sweep_from_dict(table: Mapping[str, Any], *, base: str | Path = ".",
                 ctrl[key] = list(pdoc["controller"][key])
                 filled.append(key)
     sweep = Sweep(sdoc, pdoc, axes, mode, int(table.get("samples", 0)),
-                  int(table.get("seed", 0)), src, plot, tuple(filled))
+                  int(table.get("seed", 0)), src, plot, tuple(filled),
+                  builtin=scenario.source is None)
     if mode == "random" and sweep.samples <= 0:
         raise ScenarioError(f"{src}: sweep.samples: a positive number of runs for "
                             "mode = \"random\"")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Mapping
 from typing import Any, cast
@@ -46,13 +47,16 @@ def _peaks(res: Any) -> dict[str, float | None]:
 
 
 def run_one(sdoc: Mapping[str, Any], pdoc: Mapping[str, Any], run: int,
-            settings: Mapping[str, Any], keep: bool = False) -> dict[str, Any]:
+            settings: Mapping[str, Any], keep: bool = False,
+            builtin: bool = False) -> dict[str, Any]:
     """The documents to a scenario and parameters, one ``simulate`` with ``settings``
     (``method``, ``rtol``, ``atol``, ``dt``), and the row: ``status`` ``ok`` or ``error``
     with the first line of the message; ``wall_time_s`` the integration's, as in
     summary.json (the whole run's where it failed before integrating).  The row
     carries ``summary`` (summary.json) and, with ``keep``, ``trajectory`` (column names
-    and samples; a stopped run's partial samples too) for the client to write."""
+    and samples; a stopped run's partial samples too) for the client to write.
+    ``builtin``: the scenario is a built-in one (its rules, e.g. torques cycled to the
+    number of arms, apply as in a single ``simulate``)."""
     import closedchain as cc
     from closedchain.errors import ClosedChainError, SimulationError
     from closedchain.params import parameters_from_dict
@@ -66,6 +70,8 @@ def run_one(sdoc: Mapping[str, Any], pdoc: Mapping[str, Any], run: int,
     try:
         params = parameters_from_dict(pdoc, source=f"run {run}")
         sc = scenario_from_dict(sdoc, source=f"run {run}")
+        if builtin:
+            sc = dataclasses.replace(sc, source=None)
         res = cast(SimulationResult, cc.simulate(sc, params, **dict(settings)))
         if res.error:
             row.update(status="error", message=str(res.error).splitlines()[0][:300])
@@ -87,11 +93,12 @@ def run_one(sdoc: Mapping[str, Any], pdoc: Mapping[str, Any], run: int,
 
 
 def run_chunk(items: list[tuple[int, Mapping[str, Any], Mapping[str, Any]]],
-              settings: Mapping[str, Any], keep: bool = False) -> dict[str, Any]:
+              settings: Mapping[str, Any], keep: bool = False,
+              builtin: bool = False) -> dict[str, Any]:
     """Several runs in one task (``(run, scenario document, parameter document)`` each):
     ``rows``, one per run as :func:`run_one` gives it, and ``seconds``, the chunk's time
     on the worker.  Dask's cost per task (a few ms) is then shared by the chunk, while
     each run keeps its own row and failure."""
     t0 = time.perf_counter()
-    rows = [run_one(sdoc, pdoc, run, settings, keep) for run, sdoc, pdoc in items]
+    rows = [run_one(sdoc, pdoc, run, settings, keep, builtin) for run, sdoc, pdoc in items]
     return {"rows": rows, "seconds": time.perf_counter() - t0}
