@@ -379,3 +379,34 @@ def test_fictitious_input_that_cannot_act_raises_in_the_feedback():
         coupling_feedback(cda)
     err = exc.value
     assert (err.step, err.what, err.rank, err.expected) == (2, "rank M_B1", 0, 1)
+
+
+def test_projecting_many_points_at_once_is_projecting_each():
+    """``_project_many`` (one mapped evaluation per Gauss-Newton iteration) against
+    ``_project`` point by point: the same points bit for bit, None exactly where the
+    single projection fails (here at the circle's centre, where the Jacobian vanishes,
+    and at a point where phi is not finite)."""
+    import casadi as ca
+
+    from closedchain.cda.algorithm import _project, _project_many
+    from closedchain.errors import RankConditionError
+
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 1)
+    phi = ca.vertcat(x[0] ** 2 + x[1] ** 2 - p[0] ** 2, x[2] - ca.sqrt(x[0]))
+    phi_f = ca.Function("phi", [x, p], [phi])
+    jac_f = ca.Function("dphi", [x, p], [ca.jacobian(phi, x)])
+    rng = np.random.default_rng(5)
+    pts = [rng.normal(size=3) + np.array([1.5, 0.0, 0.0]) for _ in range(5)]
+    pts += [np.zeros(3), np.array([-3.0, 0.1, 0.0])]  # no step at 0; sqrt(-3) is NaN
+    pv = np.array([0.8])
+    got = _project_many(phi_f, jac_f, pts, pv)
+    for start, many in zip(pts, got, strict=True):
+        try:
+            one = _project(phi_f, jac_f, start, pv, 1)
+        except RankConditionError:
+            one = None
+        if one is None:
+            assert many is None
+        else:
+            assert many is not None and np.array_equal(many, one)
+    assert got[5] is None and sum(g is not None for g in got) >= 4

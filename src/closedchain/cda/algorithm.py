@@ -324,6 +324,72 @@ def _project(phi_fun: ca.Function, jac_fun: ca.Function, x: np.ndarray, p: np.nd
     return x
 
 
+def _projection_error(phi_fun: ca.Function, jac_fun: ca.Function, x: np.ndarray,
+                      p: np.ndarray, step: int) -> RankConditionError:
+    """The error :func:`_project` raises from ``x`` (it is run again to get it)."""
+    try:
+        _project(phi_fun, jac_fun, x, p, step)
+    except RankConditionError as exc:
+        return exc
+    raise AssertionError("the projection failed before and not now")  # pragma: no cover
+
+
+def _project_many(phi_fun: ca.Function, jac_fun: ca.Function, xs: list[np.ndarray],
+                  p: np.ndarray) -> list[np.ndarray | None]:
+    """:func:`_project` from each of ``xs`` at once: the same Gauss-Newton steps point by
+    point (each stops where it converges or breaks down), the functions evaluated at all
+    points in one mapped call per iteration.  None where :func:`_project` would raise."""
+    k = len(xs)
+    if k == 0:
+        return []
+    x = np.array(xs, float)  # (k, n)
+    phi_k, jac_k = _mapped_pair(phi_fun, jac_fun, k)
+    pk = np.tile(np.asarray(p, float).reshape(-1, 1), (1, k))
+    active = np.ones(k, bool)  # still iterating
+    for _ in range(60):
+        if not active.any():
+            break
+        r_all = np.array(phi_k(x.T, pk)).reshape(-1, k)
+        conv = [i for i in np.flatnonzero(active)
+                if np.max(np.abs(r_all[:, i]), initial=0.0) < 1e-14 * (1 + np.max(np.abs(x[i])))]
+        active[conv] = False
+        if not active.any():
+            break
+        j_all = np.array(jac_k(x.T, pk))  # (m, n * k), blocks side by side
+        m, n = r_all.shape[0], x.shape[1]
+        for i in np.flatnonzero(active):
+            r, jac = r_all[:, i], j_all[:, i * n:(i + 1) * n].reshape(m, n)
+            if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jac))):
+                active[i] = False  # broken down: the final check decides
+                continue
+            x[i] = x[i] + np.linalg.lstsq(jac, -r, rcond=None)[0]
+            if not np.all(np.isfinite(x[i])):
+                active[i] = False
+    r_all = np.array(phi_k(x.T, pk)).reshape(-1, k)
+    out: list[np.ndarray | None] = []
+    for c in range(k):
+        r = r_all[:, c]
+        bad = not np.all(np.isfinite(r)) or np.max(np.abs(r), initial=0.0) > 1e-10 * (
+            1 + np.max(np.abs(x[c])))
+        out.append(None if bad else x[c].copy())
+    return out
+
+
+_MAPS: dict[tuple[int, int, int], tuple[ca.Function, ca.Function, ca.Function, ca.Function]] = {}
+
+
+def _mapped_pair(phi_fun: ca.Function, jac_fun: ca.Function, k: int
+                 ) -> tuple[ca.Function, ca.Function]:
+    """``phi`` and its Jacobian mapped over ``k`` points (built once per pair and ``k``)."""
+    key = (id(phi_fun), id(jac_fun), k)
+    hit = _MAPS.get(key)
+    if hit is None or hit[0] is not phi_fun or hit[1] is not jac_fun:
+        if len(_MAPS) > 64:
+            _MAPS.clear()
+        hit = _MAPS[key] = (phi_fun, jac_fun, phi_fun.map(k), jac_fun.map(k))
+    return hit[2], hit[3]
+
+
 def _independent_rows(mats: list[np.ndarray], rank: int, tol: float,
                       order: list[int] | None = None) -> list[int]:
     """Greedy choice of ``rank`` rows that are independent at every point (in ``order``)."""
@@ -393,17 +459,23 @@ class _Checker:
         local minimum of |phi|); such a point is moved halfway towards ``x0``
         and tried again (for this and every later step), up to four times.
         """
-        out = []
+        out: list[np.ndarray] = []
+        first = _project_many(phi_f, jphi_f, self.near, self.p)  # all at once, attempt 0
         for i, xn in enumerate(self.near):
-            for attempt in range(5):
+            done = first[i]
+            if done is not None:
+                out.append(done)
+                continue
+            for attempt in range(1, 6):
+                if attempt == 5:
+                    raise _projection_error(phi_f, jphi_f, xn, self.p, step)
+                xn = 0.5 * (xn + self.x0)
+                self.near[i] = xn
                 try:
                     out.append(_project(phi_f, jphi_f, xn, self.p, step))
                     break
                 except RankConditionError:
-                    if attempt == 4:
-                        raise
-                    xn = 0.5 * (xn + self.x0)
-                    self.near[i] = xn
+                    continue
         return out
 
     def at_x0(self, phi_f: ca.Function, jphi_f: ca.Function, step: int) -> list[np.ndarray]:
