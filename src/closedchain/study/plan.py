@@ -105,10 +105,10 @@ class Sweep:
 
     def fingerprint(self, settings: Mapping[str, Any]) -> str:
         """SHA-256 of what decides every run's result besides its axis values: the base
-        documents, the axis paths and the integrator settings (a rerun into the same
-        folder reuses rows only under the same fingerprint)."""
+        documents (built in or not), the axis paths and the integrator settings (a rerun
+        into the same folder reuses rows only under the same fingerprint)."""
         text = json.dumps([self.scenario_doc, self.params_doc, [a.path for a in self.axes],
-                           dict(settings)], sort_keys=True, default=str)
+                           dict(settings), self.builtin], sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()
 
 
