@@ -294,3 +294,5 @@ def test_a_builtin_scenario_shown_as_a_file_reads_back_equal(name, tmp_path, cap
     a = cc.simulate(str(path), dt=0.01)
     b = cc.simulate(name, dt=0.01)
     np.testing.assert_array_equal(a.q, b.q)
+    # what `simulate NAME --out D` records: the same file form, under "scenario_file"
+    assert b.summary()["scenario_file"] == tomllib.loads(text)

@@ -212,6 +212,8 @@ class SimulationResult:
             "error": self.error,
             "version": self.meta.get("version"),
             "scenario": self.meta.get("scenario"),
+            # the scenario in the scenario-file layout (what a sweep's paths address)
+            "scenario_file": self.meta.get("scenario_file"),
             "parameters": self.meta.get("parameters"),
             "solver": {k: self.settings.get(k) for k in ("method", "rtol", "atol", "dt")},
             "settings": self.settings,

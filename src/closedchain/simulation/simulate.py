@@ -51,7 +51,12 @@ from closedchain.simulation.integrate import HEALTH_MIN, Progress
 from closedchain.simulation.loop_cache import cached_closed_loop
 from closedchain.simulation.reference import Path, QuinticTimeLaw, Reference
 from closedchain.simulation.results import SimulationResult
-from closedchain.simulation.scenario import Scenario, get_scenario, scenario_to_dict
+from closedchain.simulation.scenario import (
+    Scenario,
+    get_scenario,
+    scenario_file_dict,
+    scenario_to_dict,
+)
 from closedchain.simulation.trajectory import Trajectory
 
 
@@ -501,7 +506,8 @@ def _simulate_robot(
         traj, params=params, scenario=sc, n_extra=n_extra,
         torque_free=(cl.tracking is None and not np.any(u_const)),
         meta={"version": __version__, "parameters": parameters_to_dict(params),
-              "scenario": scenario_to_dict(sc), "start_tcp_target": list(map(float, prep.p_s)),
+              "scenario": scenario_to_dict(sc), "scenario_file": scenario_file_dict(sc),
+              "start_tcp_target": list(map(float, prep.p_s)),
               "initial_residual": traj.initial_residual},
     )
     policy = ctrl.prestress_policy if ctrl is not None else None
