@@ -416,3 +416,16 @@ def test_a_built_in_scenario_keeps_its_rules_on_another_robot(tmp_path):
                                               *S2.torques[2:]))
         single = cc.simulate(sc, two, dt=0.01)
         assert row["max_abs_F"] == pytest.approx(float(np.max(np.abs(single.F))), rel=1e-9)
+
+
+def test_a_message_of_several_lines_is_one_row_cell(tmp_path):
+    """A parameter problem's report (a head line and its list) becomes one line of the
+    row, the key that is wrong included; the good value's run is unaffected."""
+    res = cc.sweep({"scenario": "torque",
+                    "axis": [{"path": "robot.tcp_mass", "values": [0.5, -1.0]}]},
+                   tmp_path / "o", workers=1, dt=0.05)
+    good, bad = res.rows
+    assert good["status"] == "ok" and bad["status"] == "error"
+    assert "\n" not in bad["message"]
+    assert "robot.tcp_mass: must be a non-negative number" in bad["message"]
+    assert _rows(tmp_path / "o" / "runs.csv")[1]["message"] == bad["message"]

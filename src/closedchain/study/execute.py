@@ -268,7 +268,7 @@ def _submit_and_collect(client: Any, sweep: Sweep, plan: list[dict[str, Any]],
     its documents as it goes."""
     from distributed import as_completed
 
-    from closedchain.study.worker import run_chunk
+    from closedchain.study.worker import one_line, run_chunk
 
     slots = sum(client.nthreads().values()) or 1
     chunks = _Chunks(todo, slots)
@@ -299,7 +299,7 @@ def _submit_and_collect(client: Any, sweep: Sweep, plan: list[dict[str, Any]],
                 chunks.measured(done["seconds"], len(runs))
                 rows = done["rows"]
             except Exception as exc:  # noqa: BLE001 - a worker lost, a pickling error
-                msg = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
+                msg = one_line(f"{type(exc).__name__}: {exc}")
                 rows = [{"run": i, "worker": "", "status": "error", "message": msg}
                         for i in runs]
             for row in rows:

@@ -16,6 +16,16 @@ METRICS = ("wall_time_s", "max_constraint_residual", "max_abs_tau", "max_abs_F",
 coupling matrix or the TCP controller's decoupling matrix is singular)."""
 
 
+MESSAGE_CHARS = 500
+"""A row's message: the error's lines joined into one, at most this long."""
+
+
+def one_line(message: str) -> str:
+    """An error's text as one line of ``runs.csv`` (its lines joined)."""
+    text = " ".join(ln.strip() for ln in str(message).splitlines() if ln.strip())
+    return text if len(text) <= MESSAGE_CHARS else text[: MESSAGE_CHARS - 3] + "..."
+
+
 def closedchain_version() -> str:
     """The closedchain a worker imports (checked before a sweep on a cluster)."""
     import closedchain
@@ -74,15 +84,14 @@ def run_one(sdoc: Mapping[str, Any], pdoc: Mapping[str, Any], run: int,
             sc = dataclasses.replace(sc, source=None)
         res = cast(SimulationResult, cc.simulate(sc, params, **dict(settings)))
         if res.error:
-            row.update(status="error", message=str(res.error).splitlines()[0][:300])
+            row.update(status="error", message=one_line(res.error))
     except SimulationError as exc:
-        row.update(status="error", message=str(exc).splitlines()[0][:300])
+        row.update(status="error", message=one_line(str(exc)))
         res = exc.partial if isinstance(exc.partial, SimulationResult) else None
     except (ClosedChainError, ArithmeticError, np.linalg.LinAlgError) as exc:
-        row.update(status="error", message=str(exc).splitlines()[0][:300])
+        row.update(status="error", message=one_line(str(exc)))
     except Exception as exc:  # noqa: BLE001 - one run's failure of any kind is its row's
-        row.update(status="error",
-                   message=f"{type(exc).__name__}: {exc}".splitlines()[0][:300])
+        row.update(status="error", message=one_line(f"{type(exc).__name__}: {exc}"))
     row["wall_time_s"] = time.perf_counter() - t0  # the integration's own where it ran
     if res is not None:
         row.update({k: v for k, v in _peaks(res).items() if v is not None})
