@@ -41,7 +41,8 @@ times a short run itself; a Ctrl-C loses at most the chunks in flight."""
 
 FLUSH_S = 2.0
 """``runs.csv`` is rewritten at most this often while runs finish (and at the end), so
-that a killed sweep keeps nearly all it did."""
+that a killed sweep keeps nearly all it did; a table that takes long to write is
+written less often (its writing at most 5 % of the time)."""
 
 
 class InterruptedSweep(Interrupted):
@@ -191,10 +192,10 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
     rows, moves = earlier_rows(out, sweep, plan, fingerprint)
     todo = [i for i in range(len(plan)) if i not in rows]
     interrupted: str | None = None
-    last_flush = time.monotonic()
+    last_flush, flush_every = time.monotonic(), FLUSH_S
 
     def record(row: dict[str, Any]) -> None:
-        nonlocal last_flush
+        nonlocal last_flush, flush_every
         summary, traj = row.pop("summary", None), row.pop("trajectory", None)
         where = out / "runs" / str(row["run"])
         for stale in where.glob("trajectory.*"):  # another run's, or another format's
@@ -207,10 +208,12 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
             write_atomic(where / "summary.json",
                          json.dumps(summary, indent=2, default=str) + "\n")
         rows[row["run"]] = row
-        if time.monotonic() - last_flush > FLUSH_S:
+        if time.monotonic() - last_flush > flush_every:
+            t0 = time.monotonic()
             write_csv(out / "runs.csv", sweep, plan, rows)
             write_state(out / "sweep.json", plan, rows, fingerprint, "running")
             last_flush = time.monotonic()
+            flush_every = max(FLUSH_S, 20 * (last_flush - t0))  # big tables: at most 5 %
 
     # the cluster first: one that cannot run the sweep is refused before anything is written
     with _client(scheduler, workers) if todo else nullcontext() as client:
