@@ -61,6 +61,22 @@ def test_a_local_sweep_equals_the_single_runs_and_resumes(tmp_path, capsys):
         assert float(r["max_abs_F"]) == pytest.approx(want, rel=1e-9)
     assert "4 of 4 runs ok" in capsys.readouterr().out
     assert (tmp_path / "o" / "sweep.png").stat().st_size > 1000
+    # the last row against the `closedchain simulate` it stands for, through files
+    import dataclasses
+
+    from closedchain.simulation.scenario import S2, dumps_scenario
+
+    last = rows[-1]
+    t0, m = float(last["input.torques[0]"]), float(last["robot.tcp_mass"])
+    (tmp_path / "sc.toml").write_text(dumps_scenario(dataclasses.replace(
+        S2, torques=(t0, *S2.torques[1:]))))
+    cc.save_parameters(cc.default_parameters().with_changes(tcp_mass=m), tmp_path / "p.toml")
+    assert main(["simulate", str(tmp_path / "sc.toml"), "--params", str(tmp_path / "p.toml"),
+                 "--out", str(tmp_path / "single"), "--dt", "0.01", "--no-progress"]) == 0
+    traj = np.genfromtxt(tmp_path / "single" / "trajectory.csv", delimiter=",", names=True)
+    forces = np.column_stack([traj[n] for n in ("F1x", "F1y", "F2x", "F2y")])
+    assert float(last["max_abs_F"]) == pytest.approx(float(np.max(np.abs(forces))), rel=1e-9)
+    capsys.readouterr()
     import json
 
     summary = json.loads((tmp_path / "o" / "runs" / "0" / "summary.json").read_text())
