@@ -445,3 +445,23 @@ def test_a_message_of_several_lines_is_one_row_cell(tmp_path):
     assert "\n" not in bad["message"]
     assert "robot.tcp_mass: must be a non-negative number" in bad["message"]
     assert _rows(tmp_path / "o" / "runs.csv")[1]["message"] == bad["message"]
+
+
+def test_default_inertias_follow_swept_masses(tmp_path):
+    """A sweep of the outer links' masses on the default robot (inertias m l^2 / 12, not
+    given): each row equals the robot built with those masses and default inertias."""
+    import dataclasses
+
+    from closedchain.params import ArmParameters
+
+    res = cc.sweep({"scenario": "torque",
+                    "axis": [{"path": "robot.arms[*].masses[1]", "values": [0.9]}]},
+                   tmp_path / "o", workers=1, dt=0.01)
+    base = cc.default_parameters()
+    arms = tuple(ArmParameters(base=a.base, lengths=a.lengths, masses=(a.masses[0], 0.9),
+                               elbow=a.elbow) for a in base.arms)
+    params = dataclasses.replace(base, arms=arms)
+    assert params.arms[0].inertias[1] == pytest.approx(0.9 * 0.35**2 / 12, rel=1e-15)
+    single = cc.simulate("torque", params, dt=0.01)
+    assert res.rows[0]["max_abs_F"] == pytest.approx(float(np.max(np.abs(single.F))),
+                                                     rel=1e-9)

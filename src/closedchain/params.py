@@ -226,10 +226,7 @@ def _arm_fields(raw: Mapping[str, Any], prefix: str, problems: list[str]) -> dic
         return None
     assert lengths is not None and masses is not None
     if inertias is None:
-        inertias = (
-            masses[0] * lengths[0] ** 2 / 12.0,
-            masses[1] * lengths[1] ** 2 / 12.0,
-        )
+        inertias = default_inertias(masses, lengths)
     return {
         "base": base,
         "lengths": lengths,
@@ -375,6 +372,11 @@ class ArmParameters:
         assert fields is not None
         for key, value in fields.items():
             object.__setattr__(self, key, value)
+
+
+def default_inertias(masses: Sequence[float], lengths: Sequence[float]) -> tuple[float, float]:
+    """A slender rod's ``Theta = m l^2 / 12`` for each link (robot.md's default)."""
+    return (masses[0] * lengths[0] ** 2 / 12.0, masses[1] * lengths[1] ** 2 / 12.0)
 
 
 @dataclass(frozen=True)

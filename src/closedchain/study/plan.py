@@ -206,6 +206,7 @@ def sweep_from_dict(table: Mapping[str, Any], *, base: str | Path = ".",
     """
     from closedchain.params import (
         RobotParameters,
+        default_inertias,
         default_parameters,
         load_parameters,
         parameters_from_dict,
@@ -250,10 +251,8 @@ def sweep_from_dict(table: Mapping[str, Any], *, base: str | Path = ".",
         raise ScenarioError(f"{src}: sweep.params: a parameter file")
     pdoc = parameters_to_dict(params)
     for arm, gv in zip(pdoc["robot"]["arms"], params.arms, strict=True):
-        defaults = tuple(m * ln * ln / 12.0 for m, ln in zip(gv.masses, gv.lengths,
-                                                             strict=True))
-        if tuple(gv.inertias or ()) == defaults:  # default inertias follow swept masses
-            arm.pop("inertias")
+        if tuple(gv.inertias or ()) == default_inertias(gv.masses, gv.lengths):
+            arm.pop("inertias")  # default inertias follow swept masses and lengths
     mode = table.get("mode", "grid")
     if mode not in ("grid", "random"):
         raise ScenarioError(f"{src}: sweep.mode {mode!r}: grid or random")
