@@ -92,8 +92,10 @@ def test_an_unreachable_margin_is_reported_or_stops_a_strict_run():
     best = np.max(np.min((tau0 + np.outer(grid, g)) * np.array([1.0, -1.0, -1.0]), axis=1))
     assert rep["best_margin_there"] >= best - 1e-3
     strict = _with({"prestress_policy": PrestressPolicy(5.0, (1.0, -1.0, -1.0), strict=True)})
-    with pytest.raises(SimulationError, match="no prestress keeps every drive"):
+    with pytest.raises(SimulationError, match="no prestress keeps every drive") as info:
         cc.simulate(strict)
+    partial = info.value.partial.summary()  # what the CLI writes to summary.json
+    assert partial["status"] == "failed" and "no prestress keeps" in partial["error"]
 
 
 def test_the_policy_is_read_from_a_scenario_file():

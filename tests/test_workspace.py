@@ -111,4 +111,7 @@ def test_simulate_warns_before_a_run_whose_path_passes_near_a_singular_region(mo
     res = cc.simulate("paper", dt=0.01)
     notes = [n for n in res.settings["notes"] if "singular region" in n]
     assert notes and "J M^-1 J^T" in notes[0] and "segment" in notes[0] and "s = " in notes[0]
+    again = cc.simulate("paper", dt=0.02)  # another run on the reused loop: the note too
+    assert again.settings["closed_loop"] == "reused"
+    assert [n for n in again.settings["notes"] if "singular region" in n] == notes
     sim._PREPARED.clear()

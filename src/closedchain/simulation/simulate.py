@@ -473,6 +473,7 @@ def _simulate_robot(
     n_extra = (n - 2) if ctrl is not None else 0
     u_const = np.asarray(prep.torques if prep.torques is not None else np.zeros(n), float)
     breaks: list[float] = [t for t, _ in prep.steps]
+    notes = list(prep.notes)  # this run's (the prepared run is shared by equal calls)
     if cl.tracking is None:
         drive: Any = ConstantDrive(u_const)
     else:
@@ -480,11 +481,7 @@ def _simulate_robot(
         assert prep.reference is not None
         drive = RobotReferenceDrive(prep.reference, prep.steps, cl.tracking.n_reference)
         breaks += list(prep.reference.breakpoints)
-        if not reused:  # the path checked once per closed loop and reference
-            from closedchain.workspace import path_warnings
-
-            prep.notes.extend(f"{src}: {w}" for w in path_warnings(cl, prep.reference)
-                              if f"{src}: {w}" not in prep.notes)
+        notes += [f"{src}: {w}" for w in _path_warnings(cl, prep)]
     segs = seg_mod.segments(sc.duration, dt, breaks)
     prog = Progress(progress, sc.duration)
     max_rhs = MAX_RHS_EVALUATIONS if max_rhs_evaluations is None else int(max_rhs_evaluations)
@@ -497,7 +494,7 @@ def _simulate_robot(
         "closed_loop": "reused" if reused else "built",
         "prestress": prestress, "health_min": HEALTH_MIN,
         "breakpoints": [0.0] + [s.tb for s in segs],
-        "notes": prep.notes,
+        "notes": notes,
     }
     traj = core._trajectory(cl.mechanism, cl, integ, prep.x0, drive, compiled, build_time,
                             settings, driven=cl.tracking is not None or bool(np.any(u_const)),
@@ -522,12 +519,31 @@ def _simulate_robot(
                 from closedchain.errors import SimulationError
 
                 integ.failure = SimulationError(msg, t=report["infeasible_from_s"])
+                # the result (and its summary.json) says so, as for any stopped run
+                traj.settings["status"] = "failed"
+                object.__setattr__(result, "error", msg)
+                object.__setattr__(traj, "error", msg)
             else:
                 traj.settings["notes"].append(msg)
     if integ.failure is not None:
         integ.failure.partial = result
         raise integ.failure
     return result
+
+
+def _path_warnings(cl: ClosedLoop, prep: _Run) -> list[str]:
+    """:func:`~closedchain.workspace.path_warnings` of the run's reference, once per
+    closed loop and prepared run (every run that uses them gets the warnings)."""
+    from closedchain.workspace import path_warnings
+
+    def build() -> tuple[_Run, list[str]]:
+        return prep, path_warnings(cl, prep.reference)
+
+    hit = cl.memo(("path_warnings", id(prep)), build)
+    if hit[0] is not prep:  # another prepared run at a reused address
+        hit = build()
+        cl._memo[("path_warnings", id(prep))] = hit
+    return hit[1]
 
 
 def policy_report(traj: Trajectory, policy: Any) -> dict[str, Any]:
