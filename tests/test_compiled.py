@@ -166,6 +166,9 @@ def test_the_evaluation_cap_stops_a_cvodes_run_with_the_total_cap_in_the_message
     with pytest.raises(SimulationError, match="after 300 right-hand-side evaluations") as err:
         cc.simulate("paper", max_rhs_evaluations=300)
     assert err.value.partial is not None and err.value.partial.t[-1] < 4.0
+    # the chunk CVODES finished stays; no second integrator re-runs it up to the cap
+    assert err.value.partial.t[-1] > 0.45
+    assert "solve_ivp" not in err.value.partial.settings["integrator"]
 
 
 def test_without_a_compiler_cvodes_runs_on_casadis_vm(monkeypatch):
@@ -210,6 +213,11 @@ def test_python_inputs_on_cvodes_run_on_solve_ivp_with_a_note():
     same = cc.simulate(mech, duration=1.0, q=q0, u=u0, inputs={"T": torque}, breakpoints=[0.5],
                        method="DOP853", rtol=run.settings["rtol"], atol=run.settings["atol"])
     np.testing.assert_array_equal(run.x, same.x)
+    # CVODES-BDF's stand-in is implicit too: Radau, on the compiled Jacobian
+    stiff = cc.simulate(mech, duration=1.0, q=q0, u=u0, inputs={"T": torque},
+                        breakpoints=[0.5], method="CVODES-BDF", rtol=1e-9, atol=1e-11)
+    assert "Radau" in stiff.settings["integrator"]
+    np.testing.assert_allclose(stiff.x, same.x, rtol=0, atol=1e-6)
     # the traceable form of a smooth torque does run on CVODES
     smooth = cc.simulate(mech, duration=1.0, q=q0, u=u0, inputs={"T": lambda t: np.sin(t)})
     assert "SUNDIALS" in smooth.settings["integrator"]

@@ -50,8 +50,15 @@ from closedchain.simulation.integrate import (
 from closedchain.simulation.segments import Segment
 from closedchain.simulation.settings import COMPILED_METHODS  # noqa: F401 - re-exported
 
-#: solve_ivp's method for the segments CVODES hands back (failures, near-singularity)
-FALLBACK_METHOD = "DOP853"
+#: solve_ivp's method for what CVODES hands back (failures, near-singularity, drives
+#: of Python functions): explicit for Adams, implicit (with the compiled Jacobian) for BDF
+FALLBACK_METHODS = {"CVODES": "DOP853", "CVODES-BDF": "Radau"}
+FALLBACK_METHOD = FALLBACK_METHODS["CVODES"]
+
+
+def fallback_method(method: str) -> str:
+    """The solve_ivp method that stands in for the CVODES ``method``."""
+    return FALLBACK_METHODS.get(method, FALLBACK_METHOD)
 #: most samples one CVODES call produces (longer segments are cut into chunks, which
 #: bounds the memory of one call, lets the progress bar move and a signal act between)
 CHUNK_SAMPLES = 5_000
@@ -465,12 +472,17 @@ def _integrate_segments(cl: ClosedLoop, segs: list[Segment], x0: np.ndarray,
                 columns.append(xf)
                 x_seg = xf[:, -1].copy()
                 if res.nfev > max_rhs:
-                    stop = _Stop("cap", t_a)
+                    stop = _Stop("cap", float(grid[-1]))
                     break
         except KeyboardInterrupt:  # keep the chunks of this segment done so far
             _keep(res, seg, columns, kept, theta)
             raise
         progress.update(seg.tb)
+        if stop is not None and stop.reason == "cap":  # the chunks done stay; the run ends
+            _keep(res, seg, columns, kept, theta)
+            res.failure = SimulationError(integrate_mod.cap_message(stop.t, max_rhs),
+                                          t=stop.t)
+            return res
         if stop is not None:  # this segment and the rest: solve_ivp, from the segment start
             return _hand_back(cl, segs[k:], x, drive_at, res, stop, spent, method=method,
                               rtol=rtol, atol=atol, max_rhs=max_rhs, progress=progress,
@@ -511,11 +523,12 @@ def _hand_back(cl: ClosedLoop, segs: list[Segment], x: np.ndarray,
 
     The evaluations CVODES ``spent`` before these segments count against ``max_rhs``.
     """
-    why = {"near-singular": "the health watch fell below its threshold",
-           "cap": "the evaluation cap was reached"}.get(stop.reason, stop.reason)
+    why = {"near-singular": "the health watch fell below its threshold"}.get(stop.reason,
+                                                                          stop.reason)
+    fallback = fallback_method(method)
     res.notes.append(f"{method} handed the segment from t = {segs[0].ta:.6g} s to "
-                     f"solve_ivp {FALLBACK_METHOD} ({why})")
-    rest = integrate(cl, segs, x, drive_at, method=FALLBACK_METHOD, rtol=rtol, atol=atol,
+                     f"solve_ivp {fallback} ({why})")
+    rest = integrate(cl, segs, x, drive_at, method=fallback, rtol=rtol, atol=atol,
                      max_rhs=max_rhs, progress=progress, subject=subject, spent=spent)
     res.t += rest.t
     res.x += rest.x
@@ -525,6 +538,6 @@ def _hand_back(cl: ClosedLoop, segs: list[Segment], x: np.ndarray,
     res.nlu += rest.nlu
     res.wall += rest.wall
     res.failure = rest.failure
-    res.integrator += f"; from t = {segs[0].ta:.6g} s solve_ivp {FALLBACK_METHOD}"
+    res.integrator += f"; from t = {segs[0].ta:.6g} s solve_ivp {fallback}"
     return res
 

@@ -28,8 +28,8 @@ from closedchain.simulation import segments as seg_mod
 from closedchain.simulation.closed_loop import ClosedLoop, build_closed_loop_of
 from closedchain.simulation.compiled import (
     COMPILED_METHODS,
-    FALLBACK_METHOD,
     CompiledDrive,
+    fallback_method,
     integrate_compiled,
 )
 from closedchain.simulation.drive import ReferenceDrive, input_drive
@@ -185,11 +185,12 @@ def run_integration(cl: ClosedLoop, segs: list[seg_mod.Segment], x0: np.ndarray,
                                   atol=atol, max_rhs=max_rhs, progress=progress,
                                   subject=subject), compiled
     if method in COMPILED_METHODS:
-        integ = integrate(cl, segs, x0, drive, method=FALLBACK_METHOD, rtol=rtol, atol=atol,
+        fallback = fallback_method(method)
+        integ = integrate(cl, segs, x0, drive, method=fallback, rtol=rtol, atol=atol,
                           max_rhs=max_rhs, progress=progress, subject=subject)
         integ.notes.append(f"{method} needs the inputs as constants, functions of t that "
                            "trace to CasADi expressions (numpy, no branches on t) or paths; "
-                           f"these ran on solve_ivp {FALLBACK_METHOD}")
+                           f"these ran on solve_ivp {fallback}")
         return integ, None
     return integrate(cl, segs, x0, drive, method=method, rtol=rtol, atol=atol,
                      max_rhs=max_rhs, progress=progress, subject=subject), None

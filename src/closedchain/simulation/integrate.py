@@ -341,15 +341,19 @@ def _up_to(rhs: Any, seg: Segment, x: np.ndarray, t_fail: float, method: str,
     return None
 
 
+def cap_message(t: float, cap: int) -> str:
+    """Why a run stopped at the evaluation cap, and what to try."""
+    return (f"stopped at t = {t:.6g} s after {cap} right-hand-side evaluations (very fast "
+            "or stiff dynamics, e.g. huge torques): try the Radau method, a looser rtol, "
+            "or a shorter duration; the results so far are kept")
+
+
 def _stop_reason(cl: ClosedLoop, sol: Any, seg: Segment, count: _Counter,
                  drive_at: Callable[[float], np.ndarray], method: str,
                  subject: str) -> SimulationError | None:
     if count.capped:
         te = float(sol.t_events[0][0]) if sol.t_events[0].size else float(sol.t[-1])
-        return SimulationError(
-            f"stopped at t = {te:.6g} s after {count.cap} right-hand-side evaluations "
-            "(very fast or stiff dynamics, e.g. huge torques): try the Radau method, a "
-            "looser rtol, or a shorter duration; the results so far are kept", t=te)
+        return SimulationError(cap_message(te, count.cap), t=te)
     if sol.status == 1 and sol.t_events[0].size:
         te = float(sol.t_events[0][0])
         msg = singularity_message(cl, sol.y_events[0][0], te, drive_at(seg.inside(te)),
