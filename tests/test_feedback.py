@@ -268,3 +268,14 @@ def test_all_eight_coupling_poles_chain_after_chain(robots):
         res = ddc + alpha1 * dc + alpha0 * c
         scale = np.abs(ddc) + alpha1 * np.abs(dc) + alpha0 * np.abs(c)
         assert np.all(np.abs(res) <= 1e-12 * scale), (res, scale)
+
+
+@pytest.mark.parametrize("poles", [(1.0, 2.0), (-1.0, 3.0, -2.0, -4.0), ("x",)])
+def test_every_form_of_a_pole_list_is_checked(poles):
+    """One per level, all chains' poles in order, or anything: unstable or non-numeric
+    poles are one SettingsError naming the key, whichever form the list has."""
+    from closedchain.errors import SettingsError
+    from closedchain.feedback.coupling import _split_poles
+
+    with pytest.raises(SettingsError, match="tracking_poles"):
+        _split_poles(poles, [2, 2], "tracking")

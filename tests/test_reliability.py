@@ -375,3 +375,22 @@ def test_a_numerical_failure_exits_3(monkeypatch, capsys, tmp_path):
     assert main(["simulate", "free", "--out", str(tmp_path / "o")]) == 3
     err = capsys.readouterr().err
     assert "numerical failure" in err and "Traceback" not in err
+
+
+def test_main_puts_the_callers_signal_handlers_back():
+    """In-process callers of ``main`` (scripts, notebooks, the tests) keep their own
+    SIGINT/SIGTERM handlers after it returns."""
+    import signal
+
+    from closedchain.cli import main
+
+    def mine(signum, frame):  # pragma: no cover - never called
+        pass
+
+    before = signal.signal(signal.SIGTERM, mine)
+    try:
+        assert main(["examples"]) == 0
+        assert signal.getsignal(signal.SIGTERM) is mine
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGTERM, before)

@@ -9,10 +9,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from closedchain import __version__
 from closedchain.errors import ClosedChainError, SimulationError
@@ -295,15 +294,26 @@ def _is_number(text: str) -> bool:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from closedchain.errors import InterruptedRun
+    """The command line: SIGINT/SIGTERM stop a run where it is while this runs (the
+    caller's handlers are put back after)."""
+    import signal
 
+    old: list[tuple[signal.Signals, Any]] = []
     try:
-        import signal
-
-        signal.signal(signal.SIGTERM, _on_signal)
-        signal.signal(signal.SIGINT, _on_signal)
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            old.append((signum, signal.signal(signum, _on_signal)))
     except ValueError:  # not the main thread: keep the caller's handlers
         pass
+    try:
+        return _main(argv)
+    finally:
+        for signum, handler in old:
+            signal.signal(signum, handler)
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    from closedchain.errors import InterruptedRun
+
     try:
         parser = build_parser()
         args = parser.parse_args(_joined_numbers(sys.argv[1:] if argv is None else argv))
@@ -338,7 +348,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("closedchain: interrupted", file=sys.stderr)
         return EXIT_SIGNAL.get(getattr(exc, "signal", "SIGINT"), 130)
     except Exception as exc:  # noqa: BLE001 - last line of defence: no traceback
-        if os.environ.get("CLOSEDCHAIN_DEBUG"):
+        from closedchain.cache import env_flag
+
+        if env_flag("CLOSEDCHAIN_DEBUG"):
             raise
         print(f"closedchain: internal error: {type(exc).__name__}: {exc} "
               "(set CLOSEDCHAIN_DEBUG=1 for a traceback and please report it)", file=sys.stderr)

@@ -261,6 +261,8 @@ def path_warnings(cl: Any, reference: Any, n: int = 400) -> list[str]:
         conds.append(("decoupling matrix", _cond_decoupling(cl, x)))
     out = []
     for what, cond in conds:
+        if np.isnan(cond).all():  # no finite matrix along the path: the run says why
+            continue
         k = int(np.nanargmax(cond))
         if cond[k] > PATH_COND_WARN:
             out.append(f"the path passes near a singular region: the {what} has condition "

@@ -271,10 +271,11 @@ def _cached_library(filename: str, build: Any) -> Path | None:
     """The library ``filename`` in the cache, built by ``build(folder, out)`` where it is
     missing or damaged.
 
-    Each library has its SHA-256 beside it (``.sha256``, written after the library, both
-    atomically); one whose bytes do not match (truncated, emptied, overwritten) is built
-    again, with a note.  A failed build returns None, with a note once per process (the
-    functions then run in CasADi's virtual machine, about ten times slower).
+    Each library has its SHA-256 beside it (``.sha256``, written before the library is
+    moved in, both atomically); one whose bytes do not match (truncated, emptied,
+    overwritten) is built again, with a note.  A failed build returns None, with a note
+    once per process (the functions then run in CasADi's virtual machine, about ten
+    times slower).
     """
     global _warned_compile
     root = work_dir()
@@ -296,8 +297,10 @@ def _cached_library(filename: str, build: Any) -> Path | None:
                      "functions run in CasADi's virtual machine (about 10x slower)")
             return None
         digest = hashlib.sha256(out.read_bytes()).hexdigest()
-        os.replace(out, library)
+        # the checksum first: a library in place always has its own beside it (another
+        # process, or this one killed between the two moves, never sees it unchecked)
         write_atomic(check, digest + "\n")
+        os.replace(out, library)
     return library
 
 

@@ -76,7 +76,7 @@ def _split_poles(poles: Sequence[float], orders: Sequence[int], what: str) -> li
     the first ones), or ``sum(orders)`` values (e.g. "all eight coupling poles",
     chain after chain).
     """
-    poles = tuple(float(p) for p in poles)
+    poles = check_poles(poles, f"{what}_poles")  # every form: finite, negative
     if len(poles) == sum(orders) and len(set(orders)) > 0 and len(poles) != max(orders):
         out, pos = [], 0
         for order in orders:

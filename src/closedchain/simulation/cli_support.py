@@ -217,7 +217,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(f"closedchain: {exc}", file=sys.stderr)
         return EXIT_SIGNAL.get(exc.signal, 130)
     print(result.summary_line())
-    return 0 if not result.failed else 3
+    from closedchain.cli import EXIT_SIMULATION
+
+    return 0 if not result.failed else EXIT_SIMULATION
 
 
 def cmd_scenario(args: argparse.Namespace) -> int:

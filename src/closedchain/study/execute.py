@@ -103,7 +103,7 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     from distributed import Client, LocalCluster
 
     if scheduler is None:
-        n = workers or len(os.sched_getaffinity(0)) or 1
+        n = workers or _cores()
         with _sigint_ignored():
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", dashboard_address="127.0.0.1:0",
@@ -141,6 +141,14 @@ def _check_workers(client: Any, scheduler: str) -> None:
         w, v = next(iter(other.items()))
         raise ScenarioError(f"--scheduler {scheduler}: worker {w} runs closedchain {v}, "
                             f"this is {closedchain.__version__}; install the same version")
+
+
+def _cores() -> int:
+    """The cores this process may use (the affinity mask where the system has one)."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
 
 
 @contextmanager
