@@ -145,9 +145,11 @@ def test_ctrl_c_cancels_cleanly_keeps_the_finished_rows_and_a_rerun_goes_on(tmp_
     import signal
 
     spec = tmp_path / "s.toml"
-    spec.write_text(SWEEP.format(t2=0.4).replace(
-        "values = [0.2, 0.4]", "range = [0.1, 0.5]\nn = 40").replace(
-        "values = [0.5, 0.8]", "values = [0.5, 0.6, 0.7]"))  # 120 runs
+    # 120 runs of S3 (4 s of motion each, ~10 ms of work here): the sweep is still in its
+    # third chunk, of some 60 runs, when the signal comes right after the second
+    spec.write_text('[sweep]\nscenario = "paper"\n[[sweep.axis]]\npath = '
+                    '"start.tcp_offset[0]"\nrange = [-0.07, -0.05]\nn = 40\n'
+                    '[[sweep.axis]]\npath = "robot.tcp_mass"\nvalues = [0.5, 0.6, 0.7]\n')
     out = tmp_path / "o"
     # its own process group, like a shell job: the SIGINT reaches the workers too
     proc = subprocess.Popen([sys.executable, "-m", "closedchain.cli", "sweep", str(spec),
@@ -267,12 +269,15 @@ def test_chunks_cover_every_run_once_and_grow_with_fast_runs():
     chunks = _Chunks(todo, slots=2)
     first = [chunks.next(), chunks.next()]
     assert first == [[5], [6]]  # single runs until one has been timed
-    chunks.measured(TASK_S / 10, 1)  # a run takes a tenth of a task's target
+    chunks.measured(100.0, 1, "w1")  # a worker's first chunk (its build): not counted
+    assert chunks.run_s is None
+    chunks.measured(TASK_S / 10, 1, "w1")  # a run takes a tenth of a task's target
     got = first + [c for c in iter(chunks.next, [])]
     assert [i for c in got for i in c] == todo
     assert max(map(len, got)) <= MAX_CHUNK and len(got[2]) == 10
     slow = _Chunks(list(range(50)), slots=4)
     slow.next()
+    slow.measured(3 * TASK_S, 1)
     slow.measured(3 * TASK_S, 1)  # runs longer than a task's target: one per task
     assert {len(c) for c in iter(slow.next, [])} == {1}
 
@@ -293,11 +298,11 @@ values = {values}
             "--keep-trajectories"]
     assert main(args) == 0
     before = {r["input.torques[0]"]: r for r in _rows(out / "runs.csv")}
-    spec.write_text(one.format(values="[0.1, 0.4, 0.3, 0.2]"))  # 0.4 and 0.2 move
+    spec.write_text(one.format(values="[0.4, 0.2, 0.1, 0.3]"))  # 0.2 and 0.4 swap
     assert main(args) == 0
     assert "4 of 4 runs ok (2 from an earlier sweep)" in capsys.readouterr().out
     rows = _rows(out / "runs.csv")
-    assert [r["input.torques[0]"] for r in rows] == ["0.1", "0.4", "0.3", "0.2"]
+    assert [r["input.torques[0]"] for r in rows] == ["0.4", "0.2", "0.1", "0.3"]
     for r in rows:
         folder = out / "runs" / r["run"]
         summary = json.loads((folder / "summary.json").read_text())
@@ -307,6 +312,11 @@ values = {values}
         if r["input.torques[0]"] in before:  # reused as it was
             assert r["max_abs_F"] == before[r["input.torques[0]"]]["max_abs_F"]
     assert not list((out / "runs").glob(".renumber-*"))
+    # trajectories in another format: no row has one, every run is made again
+    assert main([*args, "--format", "npz"]) == 0
+    assert "4 of 4 runs ok; wrote" in capsys.readouterr().out
+    assert all((out / "runs" / str(i) / "trajectory.npz").exists() for i in range(4))
+    assert not list((out / "runs").glob("*/trajectory.csv"))
 
 
 def test_params_on_the_command_line_are_the_base_robot(tmp_path, capsys):
@@ -340,45 +350,17 @@ def test_params_on_the_command_line_are_the_base_robot(tmp_path, capsys):
 def test_a_cluster_whose_workers_lack_closedchain_is_one_clear_error(tmp_path):
     """A worker that cannot import closedchain (here a module of that name that fails)
     is found before any run; scheduler and worker on 127.0.0.1, stopped here."""
-    import json
+    from closedchain.study.cluster import loopback_cluster
 
     blocker = tmp_path / "block"
     blocker.mkdir()
     (blocker / "closedchain.py").write_text("raise ImportError('no closedchain here')\n")
-    http = ["--no-dashboard", "--dashboard-address", "127.0.0.1:0"]
-    sched_file = tmp_path / "scheduler.json"
-    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
-                               "--host", "127.0.0.1", "--port", "0", "--scheduler-file",
-                               str(sched_file), *http],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    try:
-        deadline = time.time() + 60
-        while not sched_file.exists() and time.time() < deadline:
-            time.sleep(0.1)
-        address = json.loads(sched_file.read_text())["address"]
-        env = {**os.environ, "PYTHONPATH": str(blocker)}
-        procs.append(subprocess.Popen(
-            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
-             "--nthreads", "1", "--host", "127.0.0.1", *http], env=env,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        from distributed import Client
-
-        with Client(address, timeout="60s") as client:
-            client.wait_for_workers(1, timeout=60)
-        spec = tmp_path / "s.toml"
-        spec.write_text(SWEEP.format(t2=0.4))
+    spec = tmp_path / "s.toml"
+    spec.write_text(SWEEP.format(t2=0.4))
+    with loopback_cluster(1, timeout=60, worker_path=[str(blocker)]) as address:
         with pytest.raises(ScenarioError, match="a worker cannot run closedchain.*install"):
             run_sweep(load_sweep(spec), tmp_path / "o", scheduler=address, dt=0.05)
-        assert not (tmp_path / "o" / "runs.csv").exists()  # refused before anything
-    finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-
+    assert not (tmp_path / "o" / "runs.csv").exists()  # refused before anything
 
 def test_poles_are_swept_in_the_scenario_and_in_the_parameter_file(tmp_path):
     """``controller.tracking_poles[*]`` of S3 (the scenario names none: the parameter

@@ -10,7 +10,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -18,16 +18,22 @@ LOOPBACK = "127.0.0.1"
 
 
 @contextmanager
-def loopback_cluster(n_workers: int = 2, *, timeout: float = 60.0) -> Iterator[str]:
+def loopback_cluster(n_workers: int = 2, *, timeout: float = 60.0,
+                     worker_path: Sequence[str] = ()) -> Iterator[str]:
     """Start ``dask scheduler`` and ``n_workers`` ``dask worker`` processes (one thread
     each), every socket on 127.0.0.1 (the HTTP servers too); yield the scheduler's
     address once all workers are connected; stop them all on exit (terminate, the
-    workers first, then kill what is left after ``timeout``)."""
+    workers first, then kill what is left after ``timeout``).  ``worker_path``: folders
+    put first on the workers' ``PYTHONPATH`` (before this closedchain)."""
     from distributed import Client
 
     src = str(Path(__file__).resolve().parents[2])
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        p for p in (src, os.environ.get("PYTHONPATH", "")) if p)}
+
+    def env_with(*first: str) -> dict[str, str]:
+        path = (*first, src, os.environ.get("PYTHONPATH", ""))
+        return {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in path if p)}
+
+    env, worker_env = env_with(), env_with(*worker_path)
     http = ["--no-dashboard", "--dashboard-address", f"{LOOPBACK}:0"]
     procs: list[subprocess.Popen[bytes]] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -47,7 +53,7 @@ def loopback_cluster(n_workers: int = 2, *, timeout: float = 60.0) -> Iterator[s
                 procs.append(subprocess.Popen(
                     [sys.executable, "-m", "distributed.cli.dask_worker", address,
                      "--nworkers", "1", "--nthreads", "1", "--host", LOOPBACK, *http],
-                    env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                    env=worker_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
             with Client(address, timeout=f"{timeout}s") as client:
                 client.wait_for_workers(n_workers, timeout=timeout)
             yield address

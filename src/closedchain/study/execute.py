@@ -18,6 +18,7 @@ import numpy as np
 
 from closedchain.cache import write_atomic
 from closedchain.errors import Interrupted, ScenarioError
+from closedchain.simulation.integrate import deferred_signals
 from closedchain.simulation.settings import DEFAULT_DT, DEFAULT_METHOD
 from closedchain.study.figure import sweep_figure
 from closedchain.study.plan import Sweep, load_sweep, sweep_from_dict
@@ -197,7 +198,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
     settings = {"method": method, "rtol": rtol, "atol": atol, "dt": dt}
     fingerprint = sweep.fingerprint(settings)
     plan = sweep.runs()
-    rows, moves = earlier_rows(out, sweep, plan, fingerprint)
+    rows, moves = earlier_rows(out, sweep, plan, fingerprint,
+                               trajectory=file_format if keep_trajectories else None)
     todo = [i for i in range(len(plan)) if i not in rows]
     interrupted: str | None = None
     last_flush, flush_every = time.monotonic(), FLUSH_S
@@ -213,8 +215,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
         if traj is not None and summary is not None:
             save_run(where, traj[0], traj[1], summary, file_format)
         elif summary is not None:
-            write_atomic(where / "summary.json",
-                         json.dumps(summary, indent=2, default=str) + "\n")
+            write_atomic(where / "summary.json", json.dumps(summary, indent=2) + "\n")
         rows[row["run"]] = row
         if time.monotonic() - last_flush > flush_every:
             t0 = time.monotonic()
@@ -226,7 +227,11 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
     # the cluster first: one that cannot run the sweep is refused before anything is written
     with _client(scheduler, workers) if todo else nullcontext() as client:
         try:
-            renumber_runs(out / "runs", moves)  # runs.csv follows in the finally
+            if moves:  # the folders and runs.csv renumbered together: a signal waits
+                with deferred_signals() as signals:
+                    renumber_runs(out / "runs", moves)
+                    write_csv(out / "runs.csv", sweep, plan, rows)
+                signals.check()
             if client is not None:
                 _submit_and_collect(client, sweep, plan, todo, settings, keep_trajectories,
                                     record, progress)
@@ -253,8 +258,14 @@ class _Chunks:
     def __init__(self, todo: list[int], slots: int) -> None:
         self.todo, self.slots, self.pos = todo, max(1, slots), 0
         self.run_s: float | None = None  # the mean time of one run on a worker
+        self.warm: set[str] = set()  # workers whose first chunk (the model's build) is in
 
-    def measured(self, seconds: float, runs: int) -> None:
+    def measured(self, seconds: float, runs: int, worker: str = "") -> None:
+        """A chunk's time on ``worker``; a worker's first one, which builds its closed
+        loop, does not count."""
+        if worker not in self.warm:
+            self.warm.add(worker)
+            return
         per_run = seconds / max(1, runs)
         self.run_s = per_run if self.run_s is None else 0.7 * self.run_s + 0.3 * per_run
 
@@ -307,7 +318,8 @@ def _submit_and_collect(client: Any, sweep: Sweep, plan: list[dict[str, Any]],
             runs = futures.pop(fut)
             try:
                 done = fut.result()
-                chunks.measured(done["seconds"], len(runs))
+                chunks.measured(done["seconds"], len(runs),
+                                str(done["rows"][0].get("worker", "")) if done["rows"] else "")
                 rows = done["rows"]
             except Exception as exc:  # noqa: BLE001 - a worker lost, a pickling error
                 msg = one_line(f"{type(exc).__name__}: {exc}")

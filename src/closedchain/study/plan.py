@@ -105,10 +105,14 @@ class Sweep:
 
     def fingerprint(self, settings: Mapping[str, Any]) -> str:
         """SHA-256 of what decides every run's result besides its axis values: the base
-        documents (built in or not), the axis paths and the integrator settings (a rerun
-        into the same folder reuses rows only under the same fingerprint)."""
+        documents (built in or not), the axis paths, the integrator settings and the
+        version (a rerun into the same folder reuses rows only under the same
+        fingerprint)."""
+        from closedchain import __version__
+
         text = json.dumps([self.scenario_doc, self.params_doc, [a.path for a in self.axes],
-                           dict(settings), self.builtin], sort_keys=True, default=str)
+                           dict(settings), self.builtin, __version__], sort_keys=True,
+                          default=str)
         return hashlib.sha256(text.encode()).hexdigest()
 
 

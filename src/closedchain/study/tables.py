@@ -79,16 +79,24 @@ def write_state(path: Path, plan: Sequence[Mapping[str, Value]], rows: Rows,
 
 
 def earlier_rows(out: Path, sweep: Sweep, plan: Sequence[Mapping[str, Value]],
-                 fingerprint: str) -> tuple[dict[int, dict[str, Any]], dict[int, int]]:
+                 fingerprint: str, trajectory: str | None = None
+                 ) -> tuple[dict[int, dict[str, Any]], dict[int, int]]:
     """The ``ok`` rows of an earlier sweep into ``out``, by this plan's run numbers, and
     the renumbering ``{earlier run: run}`` they need: a row is reused where its axis
     values are those of a planned run (the grid may have grown or been reordered since:
     :func:`renumber_runs` moves the folders ``runs/<run>``); failed runs run again.
-    A folder holding another sweep's results (other documents, axis paths or integrator
-    settings) is refused rather than overwritten."""
+    With ``trajectory`` (a format), a row is reused only where its run kept the
+    trajectory in it.  A folder holding another sweep's results (other documents, axis
+    paths or integrator settings), or a renumbering cut short, is refused rather than
+    overwritten."""
     runs_csv, state = out / "runs.csv", out / "sweep.json"
     if not runs_csv.exists():
         return {}, {}
+    left = sorted(p.name for p in (out / "runs").glob(".renumber-*"))
+    if left:
+        raise ScenarioError(f"--out {out}: an earlier sweep was stopped while it renumbered "
+                            f"runs/ ({', '.join(left[:3])} left): give another --out or "
+                            "remove that folder")
     try:
         earlier = json.loads(state.read_text()).get("fingerprint")
     except (OSError, ValueError, AttributeError):
@@ -106,6 +114,8 @@ def earlier_rows(out: Path, sweep: Sweep, plan: Sequence[Mapping[str, Value]],
                 continue
             if rec.get("status") != "ok":
                 continue
+            if trajectory and not (out / "runs" / str(j) / f"trajectory.{trajectory}").exists():
+                continue  # kept no trajectory (another format): run again
             row: dict[str, Any] = {"worker": rec.get("worker", ""), "status": "ok",
                                    "message": rec.get("message", ""), "resumed": True}
             for key in METRICS:
@@ -137,7 +147,7 @@ def renumber_runs(runs: Path, moves: Mapping[int, int]) -> None:
             (runs / str(j)).rename(runs / f".renumber-{j}")
     for j, i in moves.items():
         src, dst = runs / f".renumber-{j}", runs / str(i)
+        if dst.is_dir():  # a run not reused (the moved ones are away): made again
+            shutil.rmtree(dst)
         if src.is_dir():
-            if dst.is_dir():  # a run not reused: its results are made again
-                shutil.rmtree(dst)
             src.rename(dst)

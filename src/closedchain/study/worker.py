@@ -42,17 +42,16 @@ def _worker_name() -> str:
         return "local"
 
 
-def _peaks(res: Any) -> dict[str, float | None]:
-    """The row's numbers of a result (partial ones included)."""
+def _numbers(res: Any, summary: dict[str, Any]) -> dict[str, float | None]:
+    """The row's numbers of a result (partial ones included): those of its summary,
+    the peaks of the torques and joint forces, and the smallest health."""
     def peak(a: np.ndarray) -> float | None:
         return float(np.max(np.abs(a))) if a.size else None
 
-    err = res.tracking_error
-    return {"wall_time_s": res.stats.get("wall_time_s"),
-            "max_constraint_residual": res.max_constraint_residual,
+    return {"wall_time_s": summary["wall_time_s"],
+            "max_constraint_residual": summary["max_constraint_residual"],
             "max_abs_tau": peak(res.tau), "max_abs_F": peak(res.F),
-            "max_tracking_error": (None if err is None or not err.size else
-                                   float(np.max(np.linalg.norm(err, axis=1)))),
+            "max_tracking_error": summary["max_tracking_error"],
             "min_health": float(np.min(res.health)) if res.t.size else None}
 
 
@@ -94,8 +93,9 @@ def run_one(sdoc: Mapping[str, Any], pdoc: Mapping[str, Any], run: int,
         row.update(status="error", message=one_line(f"{type(exc).__name__}: {exc}"))
     row["wall_time_s"] = time.perf_counter() - t0  # the integration's own where it ran
     if res is not None:
-        row.update({k: v for k, v in _peaks(res).items() if v is not None})
-        row["summary"] = res.summary()
+        summary = res.summary()
+        row.update({k: v for k, v in _numbers(res, summary).items() if v is not None})
+        row["summary"] = summary
         if keep:
             row["trajectory"] = res.columns()
     return row
