@@ -298,57 +298,41 @@ def _fmt_point(x: np.ndarray) -> str:
 def _project(phi_fun: ca.Function, jac_fun: ca.Function, x: np.ndarray, p: np.ndarray,
              step: int) -> np.ndarray:
     """Gauss-Newton (minimum-norm steps) from ``x`` onto ``{phi = 0}``."""
-    x = np.array(x, float)
-    for _ in range(60):
-        r = np.array(phi_fun(x, p)).ravel()
-        if np.max(np.abs(r), initial=0.0) < 1e-14 * (1 + np.max(np.abs(x))):
-            return x
-        j = np.array(jac_fun(x, p))
-        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(j))):
-            break
-        dx = np.linalg.lstsq(j, -r, rcond=None)[0]
-        x = x + dx
-        if not np.all(np.isfinite(x)):
-            break
-    r = np.array(phi_fun(x, p)).ravel()
-    if not np.all(np.isfinite(r)) or np.max(np.abs(r), initial=0.0) > 1e-10 * (
-            1 + np.max(np.abs(x))):
+    (x_end,), (residual,), (ok,) = _gauss_newton(phi_fun, jac_fun, [x], p)
+    if not ok:
         raise RankConditionError(
             f"step {step}: could not find points on N^{step - 1} near the sample point "
-            f"(Gauss-Newton residual {np.max(np.abs(r)):.2e}); the restrictions may have "
+            f"(Gauss-Newton residual {residual:.2e}); the restrictions may have "
             "no common zero there or be irregular",
             step=step,
             what="projection",
-            point=x,
+            point=x_end,
         )
-    return x
-
-
-def _projection_error(phi_fun: ca.Function, jac_fun: ca.Function, x: np.ndarray,
-                      p: np.ndarray, step: int) -> RankConditionError:
-    """The error :func:`_project` raises from ``x`` (it is run again to get it)."""
-    try:
-        _project(phi_fun, jac_fun, x, p, step)
-    except RankConditionError as exc:
-        return exc
-    raise AssertionError("the projection failed before and not now")  # pragma: no cover
+    return x_end
 
 
 def _project_many(phi_fun: ca.Function, jac_fun: ca.Function, xs: list[np.ndarray],
                   p: np.ndarray) -> list[np.ndarray | None]:
-    """:func:`_project` from each of ``xs`` at once: the same Gauss-Newton steps point by
-    point (each stops where it converges or breaks down), the functions evaluated at all
-    points in one mapped call per iteration.  None where :func:`_project` would raise."""
-    k = len(xs)
-    if k == 0:
+    """:func:`_project` from each of ``xs`` at once; None where it would raise."""
+    if not xs:
         return []
+    x_end, _, ok = _gauss_newton(phi_fun, jac_fun, xs, p)
+    return [x_end[c].copy() if ok[c] else None for c in range(len(xs))]
+
+
+def _gauss_newton(phi_fun: ca.Function, jac_fun: ca.Function, xs: list[np.ndarray],
+                  p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gauss-Newton from each of ``xs`` onto ``{phi = 0}``, point by point (each stops
+    where its residual is below ``1e-14 (1 + |x|)`` or it breaks down, at most 60 steps),
+    with ``phi`` and its Jacobian evaluated at all points in one mapped call per step.
+    Returns the end points, their largest residuals, and whether each is on the set
+    (residual finite and below ``1e-10 (1 + |x|)``)."""
+    k = len(xs)
     x = np.array(xs, float)  # (k, n)
-    phi_k, jac_k = _mapped_pair(phi_fun, jac_fun, k)
+    phi_k, jac_k = phi_fun.map(k), jac_fun.map(k)
     pk = np.tile(np.asarray(p, float).reshape(-1, 1), (1, k))
     active = np.ones(k, bool)  # still iterating
     for _ in range(60):
-        if not active.any():
-            break
         r_all = np.array(phi_k(x.T, pk)).reshape(-1, k)
         conv = [i for i in np.flatnonzero(active)
                 if np.max(np.abs(r_all[:, i]), initial=0.0) < 1e-14 * (1 + np.max(np.abs(x[i])))]
@@ -366,28 +350,10 @@ def _project_many(phi_fun: ca.Function, jac_fun: ca.Function, xs: list[np.ndarra
             if not np.all(np.isfinite(x[i])):
                 active[i] = False
     r_all = np.array(phi_k(x.T, pk)).reshape(-1, k)
-    out: list[np.ndarray | None] = []
-    for c in range(k):
-        r = r_all[:, c]
-        bad = not np.all(np.isfinite(r)) or np.max(np.abs(r), initial=0.0) > 1e-10 * (
-            1 + np.max(np.abs(x[c])))
-        out.append(None if bad else x[c].copy())
-    return out
-
-
-_MAPS: dict[tuple[int, int, int], tuple[ca.Function, ca.Function, ca.Function, ca.Function]] = {}
-
-
-def _mapped_pair(phi_fun: ca.Function, jac_fun: ca.Function, k: int
-                 ) -> tuple[ca.Function, ca.Function]:
-    """``phi`` and its Jacobian mapped over ``k`` points (built once per pair and ``k``)."""
-    key = (id(phi_fun), id(jac_fun), k)
-    hit = _MAPS.get(key)
-    if hit is None or hit[0] is not phi_fun or hit[1] is not jac_fun:
-        if len(_MAPS) > 64:
-            _MAPS.clear()
-        hit = _MAPS[key] = (phi_fun, jac_fun, phi_fun.map(k), jac_fun.map(k))
-    return hit[2], hit[3]
+    residual = np.array([np.max(np.abs(r_all[:, c]), initial=0.0) for c in range(k)])
+    ok = np.array([bool(np.all(np.isfinite(r_all[:, c])))
+                   and residual[c] <= 1e-10 * (1 + np.max(np.abs(x[c]))) for c in range(k)])
+    return x, residual, ok
 
 
 def _independent_rows(mats: list[np.ndarray], rank: int, tol: float,
@@ -466,16 +432,15 @@ class _Checker:
             if done is not None:
                 out.append(done)
                 continue
-            for attempt in range(1, 6):
-                if attempt == 5:
-                    raise _projection_error(phi_f, jphi_f, xn, self.p, step)
+            for attempt in range(1, 5):  # four more tries, each halfway to x0
                 xn = 0.5 * (xn + self.x0)
                 self.near[i] = xn
                 try:
                     out.append(_project(phi_f, jphi_f, xn, self.p, step))
                     break
                 except RankConditionError:
-                    continue
+                    if attempt == 4:
+                        raise
         return out
 
     def at_x0(self, phi_f: ca.Function, jphi_f: ca.Function, step: int) -> list[np.ndarray]:
