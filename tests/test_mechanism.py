@@ -319,8 +319,9 @@ def test_the_robot_through_the_general_core_is_its_scenario():
 def test_a_failed_run_keeps_its_partial_trajectory(fb):
     """The evaluation cap stops the run; what was integrated is kept."""
     mech, q0, u0 = fb[3], fb[4], fb[5]
-    with pytest.raises(SimulationError) as err:
-        cc.simulate(mech, duration=2.0, q=q0, u=u0, max_rhs_evaluations=300)
+    with pytest.raises(SimulationError) as err:  # CVODES checks the cap between pieces
+        cc.simulate(mech, duration=2.0, q=q0, u=u0, max_rhs_evaluations=300,
+                    breakpoints=[0.5, 1.0, 1.5])
     part = err.value.partial
     assert part is not None and 0 < part.t[-1] < 2.0
     assert part.summary()["status"] == "failed"

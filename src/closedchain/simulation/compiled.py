@@ -437,7 +437,8 @@ def _integrate_segments(cl: ClosedLoop, segs: list[Segment], x0: np.ndarray,
         stop: _Stop | None = None
         x_seg = x
         try:
-            for grid in _chunks(seg):
+            chunks = _chunks(seg)
+            for c, grid in enumerate(chunks):
                 t_a = float(grid[0]) if columns else seg.ta
                 rel = grid[grid > t_a] - t_a
                 if not rel.size:
@@ -471,7 +472,8 @@ def _integrate_segments(cl: ClosedLoop, segs: list[Segment], x0: np.ndarray,
                     columns.append(x_seg[:, None])
                 columns.append(xf)
                 x_seg = xf[:, -1].copy()
-                if res.nfev > max_rhs:
+                done = k == len(segs) - 1 and c == len(chunks) - 1  # the run's end
+                if res.nfev > max_rhs and not done:  # checked between chunks
                     stop = _Stop("cap", float(grid[-1]))
                     break
         except KeyboardInterrupt:  # keep the chunks of this segment done so far
