@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import hashlib
 import os
+import secrets
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import closedchain
 
@@ -151,20 +153,41 @@ def write_atomic(path: Path, data: bytes | str) -> None:
 def _write_atomic(path: Path, data: bytes | str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     raw = data.encode() if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = write_temp(path, lambda fh: fh.write(raw))
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(raw)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, path)
     except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def write_temp(path: Path, write: Callable[[Any], Any], *, binary: bool = True,
+               sync: bool = False) -> Path:
+    """``write(file)`` into a new hidden temporary file beside ``path`` and return its
+    name (to be moved over ``path``); removed again where writing fails.
+
+    The name is fresh and opened with ``O_EXCL`` and mode 0o666, so the umask applies as
+    for a plain ``open()`` (nothing reads or changes the process's umask).  ``sync``:
+    flushed to the disk before it is returned.
+    """
+    path = Path(path)
+    while True:
+        tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            break
+        except FileExistsError:
+            continue
+    try:
+        with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="")) as fh:
+            write(fh)
+            if sync:
+                fh.flush()
+                os.fsync(fh.fileno())
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return tmp
 
 
 _HEADER = "closedchain-cache sha256="

@@ -33,7 +33,6 @@ import difflib
 import math
 import numbers
 import os
-import secrets
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -748,26 +747,13 @@ def save_parameters(params: RobotParameters, path: str | os.PathLike[str]) -> No
     failure the temporary file is removed and an existing ``path`` is left
     untouched.
     """
+    from closedchain.cache import write_temp
+
     target = Path(os.fspath(path))
     text = dumps_parameters(params).encode("utf-8")
-    directory = target.parent
-    # O_EXCL on a fresh random name; mode 0o666 lets the umask apply as for a plain open().
-    while True:
-        tmp = directory / f".{target.name}.{secrets.token_hex(6)}.tmp"
-        try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-            break
-        except FileExistsError:
-            continue
+    tmp = write_temp(target, lambda fh: fh.write(text), sync=True)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
         os.replace(tmp, target)
     except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+        tmp.unlink(missing_ok=True)
         raise

@@ -11,7 +11,6 @@ import io
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -318,19 +317,9 @@ def _write_csv(fh: Any, names: list[str], data: np.ndarray) -> None:
 
 def _write_temp(path: Path, write: Any, binary: bool = False) -> Path:
     """``write(file)`` into a new temporary file beside ``path`` (flushed to disk)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="")) as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-    return Path(tmp)
+    from closedchain.cache import write_temp
+
+    return write_temp(path, write, binary=binary, sync=True)
 
 
 def _finite_or_none(v: float) -> float | None:
