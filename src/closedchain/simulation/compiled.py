@@ -443,7 +443,10 @@ def _integrate_segments(cl: ClosedLoop, segs: list[Segment], x0: np.ndarray,
                 rel = grid[grid > t_a] - t_a
                 if not rel.size:
                     continue
-                key = ("cvodes", method, rtol, atol, max_steps, drive_key, rel.tobytes())
+                # chunks of one length share an integrator: their relative grids differ
+                # in the last bits only (t_k - t_a rounded), far below any tolerance
+                key = ("cvodes", method, rtol, atol, max_steps, drive_key,
+                       _grid_key(rel))
 
                 def build(rel: np.ndarray = rel) -> _Runner:
                     return _runner(cl, drive_fn, method, rtol, atol, rel, max_steps)
@@ -492,6 +495,13 @@ def _integrate_segments(cl: ClosedLoop, segs: list[Segment], x0: np.ndarray,
         _keep(res, seg, columns, kept, theta)
         x = columns[-1][:, -1].copy()  # the state at the segment's end
     return res
+
+
+def _grid_key(rel: np.ndarray) -> bytes:
+    """A relative output grid, to 1e-12 of its span: equal-length chunks of one sample
+    period give one key whatever their start (no integrator is built per chunk)."""
+    span = float(rel[-1]) if rel.size else 1.0
+    return np.round(rel / span, 12).tobytes() + np.float64(span).round(12).tobytes()
 
 
 def _keep(res: Integration, seg: Segment, columns: list[np.ndarray], n: int,
