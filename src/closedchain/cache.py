@@ -92,6 +92,19 @@ def remove_stale_builds(root: Path, age_s: float = 3600.0) -> None:
         pass
 
 
+def out_folder(value: str | os.PathLike[str]) -> Path:
+    """``--out``: a folder name, not empty and not an existing file (else one
+    :class:`~closedchain.errors.ScenarioError` naming it)."""
+    from closedchain.errors import ScenarioError
+
+    if not str(value).strip():
+        raise ScenarioError("--out '': give the name of a folder for the results")
+    out = Path(value)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(f"--out {out}: exists and is not a folder")
+    return out
+
+
 #: the largest input file (parameter or scenario file) read: 1 MiB
 MAX_INPUT_BYTES = 1 << 20
 

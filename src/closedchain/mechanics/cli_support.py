@@ -97,9 +97,9 @@ def simulate_mechanism_command(args: argparse.Namespace) -> int:
     if args.params:
         raise ScenarioError("--params is the robot's parameter file; it does not apply to "
                             "--example / --model")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ScenarioError(f"--out {out}: exists and is not a folder")
+    from closedchain.cache import out_folder
+
+    out = out_folder(args.out)
     solver = {"method": args.method, "rtol": args.rtol, "atol": args.atol, "dt": args.dt}
     progress = not args.no_progress and sys.stderr.isatty()
     try:

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from closedchain.cache import out_folder
 from closedchain.errors import ScenarioError, SimulationError
 
 
@@ -115,11 +116,7 @@ def _run(args: argparse.Namespace, scenario: str):
 
     params = _params(args.params)
     progress = not args.no_progress and sys.stderr.isatty()
-    if not str(args.out).strip():
-        raise ScenarioError("--out '': give the name of a folder for the results")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ScenarioError(f"--out {out}: exists and is not a folder")
+    out = out_folder(args.out)
     try:
         return simulate(scenario, params, method=args.method, rtol=args.rtol, atol=args.atol,
                         dt=args.dt, progress=progress, _cli=True), out
@@ -197,8 +194,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from closedchain.study import InterruptedSweep, load_sweep, run_sweep
     from closedchain.study.execute import describe
 
-    if not str(args.out).strip():
-        raise ScenarioError("--out '': give the name of a folder for the results")
+    out_folder(args.out)
     sweep = load_sweep(args.sweep_file, args.params)
     if args.dry_run:
         print(describe(sweep, Path(args.out), method=args.method, rtol=args.rtol,
@@ -237,8 +233,7 @@ def cmd_workspace(args: argparse.Namespace) -> int:
 
     if args.resolution is not None and not 2 <= args.resolution <= 2000:
         raise ScenarioError(f"--resolution {args.resolution}: give 2 ... 2000 points per axis")
-    if not str(args.out).strip():
-        raise ScenarioError("--out '': give the name of a folder for the results")
+    out_folder(args.out)
     atlas = workspace_atlas(_params(args.params), args.resolution)
     try:
         paths = atlas.save(Path(args.out))

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from closedchain.cache import write_atomic
+from closedchain.cache import out_folder, write_atomic
 from closedchain.errors import Interrupted, ScenarioError
 from closedchain.simulation.integrate import deferred_signals
 from closedchain.simulation.settings import DEFAULT_DT, DEFAULT_METHOD
@@ -191,9 +191,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
     if workers is not None and scheduler is not None:
         raise ScenarioError(f"--workers {workers} with --scheduler {scheduler}: the workers "
                             "are the cluster's; give one of the two")
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ScenarioError(f"--out {out}: exists and is not a folder")
+    out = out_folder(out)
     out.mkdir(parents=True, exist_ok=True)
     settings = {"method": method, "rtol": rtol, "atol": atol, "dt": dt}
     fingerprint = sweep.fingerprint(settings)
