@@ -335,13 +335,15 @@ def _compile_parallel(cc: str, functions: Sequence[ca.Function], folder: Path
         if proc.returncode != 0:
             errors.append(err or f"exit status {proc.returncode}")
 
-    for cmd in jobs:
-        while len(running) >= width:
-            finish(running.pop(0))
-        running.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
-                                        stderr=subprocess.PIPE, text=True))
-    for proc in running:
-        finish(proc)
+    try:
+        for cmd in jobs:
+            while len(running) >= width:
+                finish(running.pop(0))
+            running.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
+                                            stderr=subprocess.PIPE, text=True))
+    finally:  # whatever stops the loop (a compiler not started, a signal): none left
+        for proc in running:
+            finish(proc)
     return (None, errors[0]) if errors else (objects, "")
 
 
