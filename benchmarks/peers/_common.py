@@ -74,3 +74,12 @@ def closedchain_reference(params: RobotParameters, scenario: str, *, rtol: float
 def max_error(tcp: np.ndarray, ref: np.ndarray) -> float:
     """Largest Euclidean distance over the samples."""
     return float(np.max(np.hypot(*(np.asarray(tcp) - np.asarray(ref)).T)))
+
+
+def param_vector(params: RobotParameters) -> list[float]:
+    """The numbers in the order of the peers' parameter symbols: per arm base, lengths,
+    masses, inertias, then the TCP mass shared out over the arms."""
+    out: list[float] = []
+    for a in params.arms:
+        out += [*a.base, *a.lengths, *a.masses, *a.inertias]  # type: ignore[misc]
+    return out + [params.tcp_mass / params.n_arms]

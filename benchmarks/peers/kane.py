@@ -43,7 +43,7 @@ if __package__ in (None, ""):  # run as a script: make ``peers`` importable
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from closedchain.params import RobotParameters  # noqa: E402
-from peers._common import Start, tcp_of_q  # noqa: E402
+from peers._common import Start, param_vector, tcp_of_q  # noqa: E402
 
 #: derivations by number of arms: (funcs, build time in s)
 _DERIVED: dict[int, tuple[dict[str, Any], float]] = {}
@@ -129,14 +129,6 @@ def derive(n: int) -> tuple[dict[str, Any], float]:
     assert list(kane.q) == q and list(kane.u) == u
     _DERIVED[n] = (funcs, time.perf_counter() - t0)
     return _DERIVED[n]
-
-
-def param_vector(params: RobotParameters) -> list[float]:
-    """The numbers in the order of :func:`derive`'s parameter symbols."""
-    out: list[float] = []
-    for a in params.arms:
-        out += [*a.base, *a.lengths, *a.masses, *a.inertias]  # type: ignore[misc]
-    return out + [params.tcp_mass / params.n_arms]
 
 
 @dataclass
